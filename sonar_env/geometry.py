@@ -1,0 +1,65 @@
+"""Poses and frame transforms, in the robotics convention.
+
+x is forward, y is left, heading is counter-clockwise from +x (REP 103). At heading 0 the
+bar faces +x and its transducers spread along y.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A planar pose of the sensor bar in the world.
+
+    Attributes:
+        x: Position of the bar centre along world x, metres.
+        y: Position of the bar centre along world y, metres.
+        heading: Direction the bar faces, radians counter-clockwise from +x.
+    """
+
+    x: float = 0.0
+    y: float = 0.0
+    heading: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y", "heading"):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                raise ValueError(f"Pose.{name} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+
+    @property
+    def rotation(self) -> NDArray[np.float64]:
+        """The 2x2 rotation taking bar-frame vectors to world-frame vectors."""
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        return np.array([[c, -s], [s, c]])
+
+    def to_world(self, points: ArrayLike) -> NDArray[np.float64]:
+        """Map bar-frame points of shape (..., 2) to world coordinates."""
+        p = np.asarray(points, dtype=float)
+        return p @ self.rotation.T + np.array([self.x, self.y])
+
+    def to_bar(self, points: ArrayLike) -> NDArray[np.float64]:
+        """Map world points of shape (..., 2) into the bar's frame."""
+        p = np.asarray(points, dtype=float)
+        return (p - np.array([self.x, self.y])) @ self.rotation
+
+    def compose(self, dx: float, dy: float, dheading: float) -> Pose:
+        """Return the pose after a move (dx, dy) in the bar's frame and a turn dheading."""
+        wx, wy = self.to_world([dx, dy])
+        return Pose(float(wx), float(wy), wrap_angle(self.heading + dheading))
+
+    def as_array(self) -> NDArray[np.float64]:
+        """Return ``[x, y, heading]``."""
+        return np.array([self.x, self.y, self.heading])
+
+
+def wrap_angle(angle: float) -> float:
+    """Wrap an angle to [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
