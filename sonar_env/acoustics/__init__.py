@@ -1,0 +1,33 @@
+"""The acoustic simulator: air, rig, pulse, directivity, shadows and full-matrix echoes."""
+
+from sonar_env.acoustics.directivity import piston_directivity
+from sonar_env.acoustics.medium import Medium, absorption_db_per_m, speed_of_sound
+from sonar_env.acoustics.pulse import pulse_table, two_way_pulse
+from sonar_env.acoustics.rig import Rig
+from sonar_env.acoustics.shadowing import leg_transmission, strip_transmission
+from sonar_env.acoustics.simulator import (
+    SHADOW_THRESHOLD_DB,
+    EchoSimulator,
+    Occlusion,
+    echoes,
+    gaussian_noise,
+    occlusion,
+)
+
+__all__ = [
+    "SHADOW_THRESHOLD_DB",
+    "EchoSimulator",
+    "Medium",
+    "Occlusion",
+    "Rig",
+    "absorption_db_per_m",
+    "echoes",
+    "gaussian_noise",
+    "leg_transmission",
+    "occlusion",
+    "piston_directivity",
+    "pulse_table",
+    "speed_of_sound",
+    "strip_transmission",
+    "two_way_pulse",
+]

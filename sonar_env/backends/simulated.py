@@ -1,0 +1,59 @@
+"""The simulator as an acquisition backend: the same interface as the board."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from sonar_env.acoustics.medium import Medium
+from sonar_env.acoustics.rig import Rig
+from sonar_env.acoustics.simulator import EchoSimulator
+from sonar_env.backends.base import Acquisition, AcquisitionBackend
+from sonar_env.geometry import Pose
+from sonar_env.scene import Scene
+
+
+class SimulatedBackend(AcquisitionBackend):
+    """Full-matrix captures from :class:`EchoSimulator` of a settable scene.
+
+    Attributes:
+        scene: The obstacles (world coordinates); set it to move them between captures.
+        rig: The simulated bar.
+        medium: The simulated air.
+        simulator: The echo simulator doing the work.
+    """
+
+    nondeterministic = False
+
+    def __init__(
+        self,
+        scene: Scene | None = None,
+        rig: Rig | None = None,
+        medium: Medium | None = None,
+        *,
+        walls: bool = True,
+        second_order: bool = False,
+    ) -> None:
+        self.scene = scene if scene is not None else Scene()
+        self.rig = rig if rig is not None else Rig.paper()
+        self.medium = medium if medium is not None else Medium()
+        self.simulator = EchoSimulator(self.rig, self.medium, walls=walls, second_order=second_order)
+        self.n_tx = self.rig.n_tx
+        self.n_rx = self.rig.n_rx
+        self.n_samples = self.rig.n_samples
+        self.sample_rate = self.rig.sample_rate
+        self._sequence = 0
+
+    def acquire(self, pose: Pose, rng: np.random.Generator | None = None) -> Acquisition:
+        """Simulate one capture of :attr:`scene` from ``pose`` (noise-free when ``rng`` is None)."""
+        echoes = self.simulator.acquire(self.scene, pose, rng)
+        self._sequence += 1
+        return Acquisition(
+            echoes=echoes,
+            sample_rate=self.sample_rate,
+            pose=pose,
+            temperature_c=self.medium.temperature_c,
+            timestamp=time.time(),
+            meta={"backend": "simulated", "sequence": self._sequence},
+        )
