@@ -30,8 +30,15 @@ class RoiGrid:
     center: tuple[float, float] = (0.60, 0.0)
 
     def __post_init__(self) -> None:
-        if int(self.rows) != self.rows or self.rows < 1 or int(self.cols) != self.cols or self.cols < 1:
-            raise ValueError(f"RoiGrid needs positive integer rows and cols, got {self.rows} x {self.cols}")
+        if (
+            int(self.rows) != self.rows
+            or self.rows < 1
+            or int(self.cols) != self.cols
+            or self.cols < 1
+        ):
+            raise ValueError(
+                f"RoiGrid needs positive integer rows and cols, got {self.rows} x {self.cols}"
+            )
         if not (math.isfinite(self.pitch) and self.pitch > 0):
             raise ValueError(f"RoiGrid.pitch must be a positive number of metres, got {self.pitch}")
         cx, cy = (float(v) for v in self.center)
@@ -74,7 +81,12 @@ class RoiGrid:
 
     def to_dict(self) -> dict[str, object]:
         """A JSON-ready description (used in saved sensing matrices)."""
-        return {"rows": self.rows, "cols": self.cols, "pitch": self.pitch, "center": list(self.center)}
+        return {
+            "rows": self.rows,
+            "cols": self.cols,
+            "pitch": self.pitch,
+            "center": list(self.center),
+        }
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> RoiGrid:

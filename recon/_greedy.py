@@ -1,0 +1,306 @@
+"""Batch-OMP core shared by OMP and OLS (Rubinstein, Zibulevsky & Elad 2008).
+
+Columns are normalised once and G = Hn^H Hn precomputed. Per signal there is one
+correlation alpha0 = Hn^H g; each iteration then works on rows of G. With G_SS = L L^H,
+we keep W = L^-1 G[S, :] (one new row per admitted atom: the Cholesky update; W[:, S] is
+L^H itself). The new atom k has w = W[:, k], d^2 = 1 - ||w||^2 and z_t = alpha_k / d,
+where alpha = Hn^H r = alpha0 - W^H z. The squared residual norm is ||g||^2 - ||z||^2, so
+each admission lowers it by |z_t|^2 and the novelty rule costs nothing; the coefficients
+come once at the end from L^H gamma = z.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import get_lapack_funcs
+
+from recon._matrix import unwrap
+from recon._validate import check_max_atoms, check_novelty
+from recon.grid import RoiGrid
+from recon.reconstruction import Reconstruction, make_reconstruction
+from recon.sensing import SensingMatrix
+
+Criterion = Literal["omp", "ols"]
+
+#: An atom whose component orthogonal to the support has a squared norm below this (of 1)
+#: is numerically dependent on it: admitting it would make G_SS singular, so we stop.
+DEPENDENT_ATOM = 1e-10
+#: A normalised residual norm below this counts as zero: nothing is left to explain.
+ZERO_RESIDUAL = 1e-12
+#: Two unit columns with |<h_i, h_j>| above this are duplicates (or one is a multiple).
+DUPLICATE_COLUMNS = 1.0 - 1e-10
+
+
+class GramModel:
+    """Normalised columns and their Gram matrix, computed once per H.
+
+    Raises:
+        ValueError: If H has a zero column or two collinear (duplicate) columns.
+    """
+
+    def __init__(self, H: NDArray) -> None:
+        norms = np.linalg.norm(H, axis=0)
+        zero = np.flatnonzero(norms == 0)
+        if zero.size:
+            raise ValueError(
+                f"H has zero columns {zero.tolist()}: remove them (a cell H cannot see)"
+            )
+        Hn = H / norms
+        self.norms = norms
+        self.n = H.shape[1]
+        # (n, m): the correlation is one matrix product; conjugate once, here.
+        self.Hc = np.ascontiguousarray(Hn.conj().T)
+        G = self.Hc @ Hn
+        G[np.diag_indices(self.n)] = 1.0
+        off = np.abs(G) - np.eye(self.n)
+        dup = np.argwhere(np.triu(off, 1) > DUPLICATE_COLUMNS)
+        if dup.size:
+            raise ValueError(
+                f"H has duplicate (collinear) columns {dup[:5].tolist()}: H is rank-deficient and "
+                "greedy solvers cannot tell those cells apart; merge or drop one of each pair"
+            )
+        self.G = G
+        self.GT = np.ascontiguousarray(G.T)  # GT[j] is column j of G as a row
+
+
+def gram_model(cache: dict[str, Any], H: NDArray) -> GramModel:
+    """The cached :class:`GramModel` of H."""
+    model = cache.get("gram")
+    if model is None:
+        model = cache["gram"] = GramModel(H)
+    return model
+
+
+@lru_cache(maxsize=4)
+def _trtrs(dtype: np.dtype) -> Any:
+    return get_lapack_funcs("trtrs", dtype=dtype)
+
+
+def _sq_norms(g: NDArray) -> NDArray[np.float64]:
+    """Squared norm of every column of an (m, B) array."""
+    if g.dtype.kind == "c":
+        gr = g.real
+        gi = g.imag
+        return np.einsum("ij,ij->j", gr, gr) + np.einsum("ij,ij->j", gi, gi)
+    return np.einsum("ij,ij->j", g, g)
+
+
+class GreedySolver:
+    """Greedy sparse solver (OMP or OLS) with the paper's two stop rules.
+
+    Args:
+        H: The sensing matrix (a :class:`SensingMatrix` or an (m, n) array).
+        max_atoms: Most atoms admitted (the paper: 10).
+        novelty: Stop when the normalised residual norm drops by less than this; the atom
+            that brought too little novelty is not kept. 0 runs ``max_atoms`` iterations.
+        criterion: "omp" (largest correlation) or "ols" (largest residual reduction).
+
+    Raises:
+        ValueError: On bad arguments or a zero or duplicate column in H.
+    """
+
+    def __init__(
+        self,
+        H: SensingMatrix | NDArray,
+        max_atoms: int = 10,
+        novelty: float = 0.1,
+        criterion: Criterion = "omp",
+    ) -> None:
+        self.source = H
+        matrix, grid, cache = unwrap(H)
+        self.m, self.n = matrix.shape
+        self.max_atoms = check_max_atoms(max_atoms, self.n)
+        self.novelty = check_novelty(novelty)
+        if criterion not in ("omp", "ols"):
+            raise ValueError(f"criterion must be 'omp' or 'ols', got {criterion!r}")
+        self.criterion: Criterion = criterion
+        self.grid: RoiGrid | None = grid
+        self.model = gram_model(cache, matrix)
+        # Raw length of a transformed SensingMatrix (0 otherwise): see recon._matrix.measurement.
+        self._raw_length = (
+            H.raw_length if isinstance(H, SensingMatrix) and H.representation != "raw" else 0
+        )
+
+    def solve(self, g: NDArray) -> Reconstruction:
+        """Reconstruct one signal (m,) or a batch (m, B), vectorised over the batch.
+
+        A real ``g`` given with an analytic or baseband :class:`SensingMatrix` is taken as
+        raw and passed through ``H.transform`` first.
+
+        Raises:
+            ValueError: If ``g`` has the wrong shape or holds NaN or inf.
+        """
+        a = g if isinstance(g, np.ndarray) else np.asarray(g)
+        if self._raw_length and a.dtype.kind != "c" and a.shape[0] == self._raw_length:
+            a = self.source.transform(a)  # type: ignore[union-attr]
+        if a.ndim not in (1, 2) or a.shape[0] != self.m or (a.ndim == 2 and a.shape[1] == 0):
+            raise ValueError(
+                f"g must have shape ({self.m},) or ({self.m}, B) to match H, got {a.shape}"
+            )
+        if a.dtype.kind not in "fc":
+            a = a.astype(np.float64)
+        if a.ndim == 1:
+            gg = float(np.vdot(a, a).real)
+            if not np.isfinite(gg):  # NaN or inf anywhere in g makes its norm non-finite
+                raise ValueError(
+                    "g holds NaN or inf; every sample of the measurement must be finite"
+                )
+            coef, support, hist = self._solve_one(self.model.Hc @ a, gg)
+            return make_reconstruction(coef[:, None], True, self.grid, [hist], [support])
+        gg_b = _sq_norms(a)
+        if not np.isfinite(gg_b).all():
+            bad = np.flatnonzero(~np.isfinite(gg_b)).tolist()[:5]
+            raise ValueError(
+                f"g holds NaN or inf in batch columns {bad}; every sample must be finite"
+            )
+        coef, supports, hists = self._solve_batch(a.T @ self.model.Hc.T, gg_b)
+        return make_reconstruction(coef, False, self.grid, hists, supports)
+
+    def _solve_one(self, alpha0: NDArray, gg: float) -> tuple[NDArray, NDArray, NDArray]:
+        n, K, G = self.n, self.max_atoms, self.model.G
+        dtype = np.result_type(alpha0.dtype, G.dtype)
+        coef = np.zeros(n, dtype)
+        if gg == 0.0:
+            return coef, np.zeros(0, np.int64), np.zeros(1)
+        ols = self.criterion == "ols"
+        novelty = self.novelty
+        gnorm = gg**0.5
+        W = np.zeros((K, n), dtype)  # W = Linv G[S, :]; W[:, S] is L^H
+        z = np.zeros(K, dtype)
+        S: list[int] = []
+        hist = [gnorm]
+        alpha = alpha0  # H^H r, updated as alpha0 - W^H z
+        rr, prev = gg, 1.0
+        proj = np.zeros(n)  # OLS: ||P_S h_j||^2 = column norms of W
+        for t in range(K):
+            if ols:
+                score = (alpha.real**2 + alpha.imag**2) / np.maximum(1.0 - proj, DEPENDENT_ATOM)
+                score[S] = -1.0
+            else:
+                # No mask needed: r is orthogonal to the support, so alpha[S] is ~0 and a
+                # chosen atom could win again only with r ~ 0, which the d2 test stops.
+                score = np.abs(alpha)
+            k = int(score.argmax())
+            w = W[:t, k]  # Linv G[S, k]
+            d2 = 1.0 - float(np.vdot(w, w).real)
+            if d2 <= DEPENDENT_ATOM:
+                break
+            d = d2**0.5
+            zt = complex(alpha[k]) / d  # q_t^H g = h_k^H r / d (Gram-Schmidt)
+            rr_new = rr - (zt.real**2 + zt.imag**2)
+            norm_new = max(rr_new, 0.0) ** 0.5 / gnorm
+            if prev - norm_new < novelty:
+                break  # paper, Algorithm 1: the low-novelty atom is not kept
+            wt = (G[k] - w.conj() @ W[:t]) / d if t else G[k] / d
+            W[t] = wt
+            z[t] = zt
+            S.append(k)
+            rr, prev = rr_new, norm_new
+            hist.append(max(rr_new, 0.0) ** 0.5)
+            if norm_new <= ZERO_RESIDUAL:
+                break  # nothing left to explain (and the next drop would divide 0 by 0)
+            alpha = alpha - wt.conj() * zt
+            alpha[k] = 0.0  # exactly, rather than to rounding
+            if ols:
+                proj = proj + (wt.real**2 + wt.imag**2)
+        t = len(S)
+        if t:
+            idx = np.asarray(S, np.int64)
+            # L^H gamma = z with L^H = W[:t, S] upper triangular: LAPACK trtrs, no overhead.
+            gamma, info = _trtrs(W.dtype)(W[:t, idx], z[:t], lower=0)
+            if info != 0:
+                raise ValueError(f"the selected atoms {S} of H are numerically singular")
+            coef[idx] = gamma / self.model.norms[idx]
+            return coef, np.sort(idx), np.asarray(hist)
+        return coef, np.zeros(0, np.int64), np.asarray(hist)
+
+    def _solve_batch(
+        self, alpha0: NDArray, gg: NDArray[np.float64]
+    ) -> tuple[NDArray, list[NDArray], list[NDArray]]:
+        # Every active column admits one atom per iteration, so all share the count t;
+        # stopped columns simply leave the active index set.
+        B, n, K = alpha0.shape[0], self.n, self.max_atoms
+        G = self.model.G
+        dtype = np.result_type(alpha0.dtype, G.dtype)
+        ols = self.criterion == "ols"
+        gnorm = np.sqrt(gg)
+        W = np.zeros((B, K, n), dtype)
+        z = np.zeros((B, K), dtype)
+        S = np.zeros((B, K), np.int64)
+        count = np.zeros(B, np.int64)
+        hist = np.zeros((B, K + 1))
+        hist[:, 0] = gnorm
+        rr = gg.copy()
+        prev = np.ones(B)
+        alpha = alpha0.astype(dtype, copy=True)
+        proj = np.zeros((B, n))
+        taken = np.zeros((B, n), bool)
+        active = np.flatnonzero(gg > 0)
+        for t in range(K):
+            if active.size == 0:
+                break
+            ar = np.arange(active.size)
+            a_alpha = alpha[active]
+            if ols:
+                score = (a_alpha.real**2 + a_alpha.imag**2) / np.maximum(
+                    1.0 - proj[active], DEPENDENT_ATOM
+                )
+            else:
+                score = np.abs(a_alpha)
+            score[taken[active]] = -1.0
+            k = score.argmax(axis=1)
+            Wa = W[active, :t]  # (A, t, n)
+            w = Wa[ar, :, k]  # (A, t): Linv G[S, k]
+            d2 = 1.0 - (w.real**2 + w.imag**2).sum(axis=1)
+            ok = d2 > DEPENDENT_ATOM
+            d = np.sqrt(np.where(ok, d2, 1.0))
+            zt = a_alpha[ar, k] / d
+            rr_new = rr[active] - (zt.real**2 + zt.imag**2)
+            norm_new = np.sqrt(np.maximum(rr_new, 0.0)) / gnorm[active]
+            keep = ok & (prev[active] - norm_new >= self.novelty)
+            kept = active[keep]
+            kk, dk, zk = k[keep], d[keep], zt[keep]
+            wt = (G[kk] - np.einsum("ai,ain->an", w[keep].conj(), Wa[keep])) / dk[:, None]
+            W[kept, t] = wt
+            z[kept, t] = zk
+            S[kept, t] = kk
+            taken[kept, kk] = True
+            count[kept] = t + 1
+            rr[kept] = rr_new[keep]
+            prev[kept] = norm_new[keep]
+            hist[kept, t + 1] = np.sqrt(np.maximum(rr_new[keep], 0.0))
+            alpha[kept] = a_alpha[keep] - wt.conj() * zk[:, None]
+            if ols:
+                proj[kept] += wt.real**2 + wt.imag**2
+            active = kept[norm_new[keep] > ZERO_RESIDUAL]
+        # L^H = W[:, S] per column; pad unused atoms with identity rows so one batched
+        # solve serves every column whatever its atom count.
+        used = np.arange(K) < count[:, None]
+        U = W[np.arange(B)[:, None, None], np.arange(K)[None, :, None], S[:, None, :]]
+        both = used[:, :, None] & used[:, None, :]
+        U = np.where(both, U, np.eye(K, dtype=dtype))
+        gamma = np.linalg.solve(U, z[:, :, None])[:, :, 0]
+        coefT = np.zeros((B, n), dtype)
+        rows = np.broadcast_to(np.arange(B)[:, None], (B, K))
+        coefT[rows[used], S[used]] = gamma[used] / self.model.norms[S[used]]
+        ordered = np.sort(np.where(used, S, n), axis=1)
+        supports = [ordered[b, : count[b]] for b in range(B)]
+        hists = [hist[b, : count[b] + 1] for b in range(B)]
+        return coefT.T, supports, hists
+
+
+def cached_solver(
+    H: SensingMatrix | NDArray, max_atoms: int, novelty: float, criterion: Criterion
+) -> GreedySolver:
+    """A solver for H from H's cache, built on first use (the Gram matrix is shared)."""
+    _, _, cache = unwrap(H)
+    key = ("greedy", criterion, max_atoms, novelty)
+    solver = cache.get(key)
+    if solver is None or solver.source is not H:
+        solver = GreedySolver(H, max_atoms, novelty, criterion)
+        cache[key] = solver
+    return solver

@@ -1,0 +1,62 @@
+"""Unwrap a SensingMatrix or plain array H, and a per-matrix cache for factorisations."""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from recon._validate import as_matrix
+from recon.grid import RoiGrid
+from recon.sensing import SensingMatrix
+
+# Plain arrays: id -> (weakref to the array, fingerprint, cache). The weakref proves the id
+# was not recycled; the fingerprint catches most in-place edits (a SensingMatrix's H is
+# read-only, so it needs neither).
+_ARRAY_CACHES: dict[int, tuple[weakref.ref[Any], tuple[Any, ...], dict[str, Any]]] = {}
+_MAX_ARRAYS = 32
+
+
+def _fingerprint(a: NDArray) -> tuple[Any, ...]:
+    flat = a.reshape(-1)
+    sample = flat[:: max(1, flat.size // 61)]
+    return (a.shape, a.dtype.str, a.ctypes.data, sample.tobytes())
+
+
+def unwrap(H: SensingMatrix | NDArray) -> tuple[NDArray, RoiGrid | None, dict[str, Any]]:
+    """Return (matrix, grid or None, cache dict) for a SensingMatrix or a plain array."""
+    if isinstance(H, SensingMatrix):
+        return H.H, H.grid, H._cache
+    a = as_matrix(H)
+    if a is not H:  # a converted copy cannot be recognised later: cache it nowhere
+        return a, None, {}
+    key = id(a)
+    fp = _fingerprint(a)
+    hit = _ARRAY_CACHES.get(key)
+    if hit is not None and hit[0]() is a and hit[1] == fp:
+        return a, None, hit[2]
+    if len(_ARRAY_CACHES) >= _MAX_ARRAYS:
+        for k in [k for k, v in _ARRAY_CACHES.items() if v[0]() is None] or list(_ARRAY_CACHES)[:1]:
+            del _ARRAY_CACHES[k]
+    cache: dict[str, Any] = {}
+    try:
+        ref = weakref.ref(a)
+    except TypeError:
+        return a, None, cache
+    _ARRAY_CACHES[key] = (ref, fp, cache)
+    return a, None, cache
+
+
+def measurement(H: SensingMatrix | NDArray, g: object) -> object:
+    """Pass raw measurements through ``H.transform`` when H is a transformed SensingMatrix.
+
+    An analytic or baseband measurement is always complex, so a real ``g`` given with a
+    complex-represented H must be raw; its row count must then be the raw length.
+    """
+    if isinstance(H, SensingMatrix) and H.representation != "raw":
+        a = np.asarray(g)
+        if not np.iscomplexobj(a) and a.ndim in (1, 2) and a.shape[0] == H.raw_length:
+            return H.transform(a)
+    return g
