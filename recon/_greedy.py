@@ -29,8 +29,10 @@ Criterion = Literal["omp", "ols"]
 #: An atom whose component orthogonal to the support has a squared norm below this (of 1)
 #: is numerically dependent on it: admitting it would make G_SS singular, so we stop.
 DEPENDENT_ATOM = 1e-10
-#: A normalised residual norm below this counts as zero: nothing is left to explain.
-ZERO_RESIDUAL = 1e-12
+#: A normalised residual norm below this counts as zero: nothing is left to explain. The
+#: closed-form ||g||^2 - ||z||^2 loses digits to cancellation (its floor is ~1e-8), so the
+#: cut sits well above that floor and well below any real measurement's noise.
+ZERO_RESIDUAL = 1e-6
 #: Two unit columns with |<h_i, h_j>| above this are duplicates (or one is a multiple).
 DUPLICATE_COLUMNS = 1.0 - 1e-10
 
@@ -190,7 +192,7 @@ class GreedySolver:
             if d2 <= DEPENDENT_ATOM:
                 break
             d = d2**0.5
-            zt = complex(alpha[k]) / d  # q_t^H g = h_k^H r / d (Gram-Schmidt)
+            zt = alpha[k].item() / d  # q_t^H g = h_k^H r / d (Gram-Schmidt)
             rr_new = rr - (zt.real**2 + zt.imag**2)
             norm_new = max(rr_new, 0.0) ** 0.5 / gnorm
             if prev - norm_new < novelty:

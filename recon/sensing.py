@@ -286,6 +286,11 @@ class SensingMatrix:
         p = Path(path)
         if not p.exists():
             raise FileNotFoundError(f"no sensing-matrix file at {p}")
+        if not zipfile.is_zipfile(p):  # else np.load would try to read it as a pickle
+            raise ValueError(
+                f"{p} is not a readable sensing-matrix file (truncated or corrupt: not an npz "
+                "archive); re-save it from its source (model, simulation or calibration run)"
+            )
         try:
             with np.load(p, allow_pickle=False) as z:
                 names = set(z.files)
