@@ -18,7 +18,9 @@ def _problem(rng, m=200, n=60, k=4, complex_=True):
     support = np.sort(rng.choice(n, k, replace=False))
     f = np.zeros(n, H.dtype)
     amp = 1 + rng.random(k)
-    f[support] = amp * np.exp(2j * np.pi * rng.random(k)) if complex_ else amp * rng.choice([-1, 1], k)
+    f[support] = (
+        amp * np.exp(2j * np.pi * rng.random(k)) if complex_ else amp * rng.choice([-1, 1], k)
+    )
     return H, f, support
 
 

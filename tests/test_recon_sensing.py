@@ -60,7 +60,9 @@ def test_to_baseband_tone_and_layouts():
     X = np.stack([x, 2 * x, -x])
     Y = recon.to_baseband(X, N_SAMPLES, SAMPLE_RATE, CARRIER, 8)
     np.testing.assert_allclose(Y[1], 2 * y)
-    np.testing.assert_allclose(recon.to_baseband(X.T, N_SAMPLES, SAMPLE_RATE, CARRIER, 8, axis=0), Y.T)
+    np.testing.assert_allclose(
+        recon.to_baseband(X.T, N_SAMPLES, SAMPLE_RATE, CARRIER, 8, axis=0), Y.T
+    )
     # A carrier without a whole number of periods per block takes the phase-ramp path.
     z = recon.to_baseband(x, N_SAMPLES, SAMPLE_RATE, 49e3, 8)
     assert abs(z).max() == pytest.approx(0.99, abs=0.02)
@@ -92,7 +94,9 @@ def test_sensing_matrix_models_and_transform(paper_h):
     g = raw.T  # (m, B)
     np.testing.assert_array_equal(paper_h.transform(g), g)
     np.testing.assert_allclose(a.transform(g), recon.analytic_signal(g, N_SAMPLES, axis=0))
-    np.testing.assert_allclose(b.transform(g[:, 0]), recon.to_baseband(raw[0], N_SAMPLES, SAMPLE_RATE, CARRIER, 8))
+    np.testing.assert_allclose(
+        b.transform(g[:, 0]), recon.to_baseband(raw[0], N_SAMPLES, SAMPLE_RATE, CARRIER, 8)
+    )
     # The same linear operator as H's columns: transforming H's raw column gives H's column.
     np.testing.assert_allclose(b.transform(paper_h.H[:, 7]), b.H[:, 7])
     np.testing.assert_allclose(a.transform(paper_h.H[:, 7]), a.H[:, 7])
