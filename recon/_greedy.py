@@ -300,7 +300,7 @@ def cached_solver(
 ) -> GreedySolver:
     """A solver for H from H's cache, built on first use (the Gram matrix is shared)."""
     _, _, cache = unwrap(H)
-    key = ("greedy", criterion, max_atoms, novelty)
+    key = f"greedy:{criterion}:{max_atoms}:{novelty!r}"
     solver = cache.get(key)
     if solver is None or solver.source is not H:
         solver = GreedySolver(H, max_atoms, novelty, criterion)

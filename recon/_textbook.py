@@ -31,7 +31,7 @@ def textbook_omp(
         trial = [*S, int(np.argmax(c))]
         f, *_ = np.linalg.lstsq(Hn[:, trial], g, rcond=None)
         r_new = g - Hn[:, trial] @ f
-        norm = np.linalg.norm(r_new) / gnorm
+        norm = float(np.linalg.norm(r_new) / gnorm)
         if prev - norm < novelty:
             break
         S, sol, r, prev = trial, f, r_new, norm

@@ -14,7 +14,8 @@ import argparse
 import json
 import platform
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -123,32 +124,38 @@ def bench_grid(
         "m_baseband": base_h.shape[0],
     }
 
-    out["single_baseband"] = per_second(lambda: base.solve(nxt()), 1, repeats, min_time)
+    with _one_blas_thread():
+        out["single_baseband"] = per_second(lambda: base.solve(nxt()), 1, repeats, min_time)
     out["batched_baseband"] = per_second(
         lambda: base.solve(to_baseband(batch, N_SAMPLES, SAMPLE_RATE, CARRIER, DECIMATION).T),
         BATCH,
         repeats,
         min_time,
     )
-    out["single_fullrate"] = per_second(lambda: full.solve(nxt()), 1, repeats, min_time)
+    with _one_blas_thread():
+        out["single_fullrate"] = per_second(lambda: full.solve(nxt()), 1, repeats, min_time)
     out["batched_fullrate"] = per_second(
         lambda: full.solve(analytic_signal(batch, N_SAMPLES).T), BATCH, repeats, min_time
     )
     Ha, Hb = analytic_h.H, base_h.H
-    out["textbook_fullrate"] = per_second(
-        lambda: textbook_omp(Ha, analytic_signal(nxt(), N_SAMPLES), MAX_ATOMS, NOVELTY),
-        1,
-        repeats,
-        min_time,
-    )
-    out["textbook_baseband"] = per_second(
-        lambda: textbook_omp(
-            Hb, to_baseband(nxt(), N_SAMPLES, SAMPLE_RATE, CARRIER, DECIMATION), MAX_ATOMS, NOVELTY
-        ),
-        1,
-        repeats,
-        min_time,
-    )
+    with _one_blas_thread():  # the baseline gets the same thread setting as our single path
+        out["textbook_fullrate"] = per_second(
+            lambda: textbook_omp(Ha, analytic_signal(nxt(), N_SAMPLES), MAX_ATOMS, NOVELTY),
+            1,
+            repeats,
+            min_time,
+        )
+        out["textbook_baseband"] = per_second(
+            lambda: textbook_omp(
+                Hb,
+                to_baseband(nxt(), N_SAMPLES, SAMPLE_RATE, CARRIER, DECIMATION),
+                MAX_ATOMS,
+                NOVELTY,
+            ),
+            1,
+            repeats,
+            min_time,
+        )
 
     # Maps unchanged by baseband; batched == single; Batch-OMP == textbook.
     check_raw, check_truth = sparse_signals(raw_h.H, 200, rng)
@@ -167,6 +174,22 @@ def bench_grid(
         np.mean([np.array_equal(a, b) for a, b in zip(tb, rec_base.support[:20], strict=True)])
     )
     return out
+
+
+@contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """Limit BLAS to one thread (a no-op without threadpoolctl).
+
+    OpenBLAS threading an (n x m) gemv for one signal costs far more than it gains on a
+    small machine, and one-signal-per-step callers run like this.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        yield
+        return
+    with threadpool_limits(1):
+        yield
 
 
 def _threadpools() -> Any:
@@ -193,6 +216,8 @@ DESCRIPTIONS = {
     "textbook_omp_c_single_per_s_baseband": "textbook OMP on the baseband model (same "
     "representation as the headline: isolates the algorithmic speed-up)",
     "*_large": "the same on a 20 x 20 ROI (n = 400)",
+    "threads": "single-signal measurements (ours and the textbook's) run with BLAS limited "
+    "to 1 thread (threadpoolctl); batched ones with the default thread pools listed below",
     "speedup_vs_textbook": "headline single / textbook baseline (full rate, the paper's pipeline)",
     "speedup_vs_textbook_same_representation": "headline single / textbook on baseband",
     "baseband_support_agreement": "fraction of 200 sparse signals whose OMP-C support is identical "

@@ -141,7 +141,7 @@ class SensingMatrix:
     @property
     def shape(self) -> tuple[int, int]:
         """``(m, n)``."""
-        return self.H.shape  # type: ignore[return-value]
+        return self.H.shape
 
     @property
     def raw_length(self) -> int:
