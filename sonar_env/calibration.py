@@ -70,8 +70,17 @@ def model_sensing_matrix(
     rig = rig or Rig.paper()
     medium = medium or Medium()
     H = model_sensing_matrix_for_points(grid.centers, rig, medium, radius)
-    return _wrap(H, grid, rig.n_tx, rig.n_rx, rig.n_samples, rig.sample_rate, medium.temperature_c,
-                 "model", rig.center_frequency_hz)
+    return _wrap(
+        H,
+        grid,
+        rig.n_tx,
+        rig.n_rx,
+        rig.n_samples,
+        rig.sample_rate,
+        medium.temperature_c,
+        "model",
+        rig.center_frequency_hz,
+    )
 
 
 def measure_background(
@@ -150,8 +159,17 @@ def calibrate(
     place_obstacle(None, None)
     provenance = "measured" if backend.nondeterministic else "simulated-calibration"
     temperature = getattr(getattr(backend, "medium", None), "temperature_c", 20.0)
-    return _wrap(np.stack(columns, axis=1), grid, backend.n_tx, backend.n_rx, backend.n_samples,
-                 backend.sample_rate, temperature, provenance, carrier_hz)
+    return _wrap(
+        np.stack(columns, axis=1),
+        grid,
+        backend.n_tx,
+        backend.n_rx,
+        backend.n_samples,
+        backend.sample_rate,
+        temperature,
+        provenance,
+        carrier_hz,
+    )
 
 
 def _check_repeats(repeats: int) -> None:

@@ -20,7 +20,11 @@ from sonar_env.scene import Scene
 #: Five poles in and around the paper's ROI, two of them on one axis (shadowing is computed).
 BENCH_SCENE = Scene([(0.55, 0.02), (0.60, 0.0), (0.625, 0.0), (0.65, 0.03), (0.58, -0.04)])
 #: The same poles in a 2 m x 1.5 m room.
-BENCH_WALLS = (((1.5, -0.75), (1.5, 0.75)), ((-0.5, 0.75), (1.5, 0.75)), ((-0.5, -0.75), (1.5, -0.75)))
+BENCH_WALLS = (
+    ((1.5, -0.75), (1.5, 0.75)),
+    ((-0.5, 0.75), (1.5, 0.75)),
+    ((-0.5, -0.75), (1.5, -0.75)),
+)
 
 
 def measure(sim: EchoSimulator, scene: Scene, seconds: float = 1.0, seed: int = 0) -> float:
@@ -49,13 +53,18 @@ def benchmark(seconds: float = 3.0) -> dict[str, Any]:
     plain = EchoSimulator(rig, medium, walls=True, second_order=False)
     aps = measure(plain, BENCH_SCENE, seconds)
     walls = measure(plain, Scene(BENCH_SCENE.cylinders, BENCH_WALLS), seconds / 3)
-    second = measure(EchoSimulator(rig, medium, walls=True, second_order=True), BENCH_SCENE, seconds / 3)
+    second = measure(
+        EchoSimulator(rig, medium, walls=True, second_order=True), BENCH_SCENE, seconds / 3
+    )
     return {
         "acquisitions_per_s": aps,
         "us_per_acquisition": 1e6 / aps,
         "with_walls_acquisitions_per_s": walls,
         "second_order_acquisitions_per_s": second,
-        "scene": {"cylinders": BENCH_SCENE.centers.tolist(), "walls_case": [list(map(list, w)) for w in BENCH_WALLS]},
+        "scene": {
+            "cylinders": BENCH_SCENE.centers.tolist(),
+            "walls_case": [list(map(list, w)) for w in BENCH_WALLS],
+        },
         "shape": [rig.n_tx, rig.n_rx, rig.n_samples],
         "noise": True,
         "python": platform.python_version(),

@@ -23,10 +23,8 @@ def piston_directivity(ka: float, cos_theta: ArrayLike) -> NDArray[np.float64]:
     """
     c = np.asarray(cos_theta, dtype=float)
     # sin^2 = 1 - cos^2; x floored so that 2 J1(x)/x -> 1 on axis without a branch.
-    x = ka * np.sqrt(np.maximum(1.0 - c * c, 0.0))
-    np.maximum(x, 1e-8, out=x)
-    d = j1(x)
+    x = np.maximum(ka * np.sqrt(np.maximum(1.0 - c * c, 0.0)), 1e-8)
+    d = np.asarray(j1(x))
     d *= 2.0
     d /= x
-    d *= c > 0.0
-    return d
+    return d * (c > 0.0)

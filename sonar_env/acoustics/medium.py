@@ -79,7 +79,9 @@ class Medium:
 
 
 def speed_of_sound(
-    temperature_c: float, relative_humidity: float = 0.0, pressure_kpa: float = REFERENCE_PRESSURE_KPA
+    temperature_c: float,
+    relative_humidity: float = 0.0,
+    pressure_kpa: float = REFERENCE_PRESSURE_KPA,
 ) -> float:
     """Speed of sound in humid air, after Cramer (1993), JASA 93(5):2510.
 

@@ -86,7 +86,9 @@ class Rig:
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"Rig.{name} must be a positive number, got {value}")
         if int(self.burst_cycles) != self.burst_cycles or self.burst_cycles < 1:
-            raise ValueError(f"Rig.burst_cycles must be a positive integer, got {self.burst_cycles}")
+            raise ValueError(
+                f"Rig.burst_cycles must be a positive integer, got {self.burst_cycles}"
+            )
         if int(self.n_samples) != self.n_samples or self.n_samples < 16:
             raise ValueError(f"Rig.n_samples must be an integer >= 16, got {self.n_samples}")
         if int(self.adc_bits) != self.adc_bits or not 4 <= self.adc_bits <= 24:

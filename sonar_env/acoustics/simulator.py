@@ -96,7 +96,9 @@ class EchoSimulator:
         self.c = self.medium.speed_of_sound
         self.wavelength = self.c / r.center_frequency_hz
         # ISO 9613-1 gives dB/m on the pressure level: amplitude factor exp(-att * r).
-        self.attenuation = self.medium.absorption_db_per_m(r.center_frequency_hz) * math.log(10) / 20
+        self.attenuation = (
+            self.medium.absorption_db_per_m(r.center_frequency_hz) * math.log(10) / 20
+        )
         self.ka = 2.0 * math.pi / self.wavelength * r.aperture_radius
         self.table = pulse_table(r, self.oversample)
         self.taps = self.table.shape[1]
@@ -256,7 +258,7 @@ class EchoSimulator:
         radii: NDArray[np.float64],
         geo: dict[str, NDArray[np.float64]],
     ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-        """tx -> pole k -> pole l -> rx, chained astigmatic geometric optics."""
+        """Second-order paths tx -> pole k -> pole l -> rx, chained astigmatic optics."""
         k = len(radii)
         unit, dist = np.stack([geo["ux"], geo["uy"]], axis=-1), geo["dist"]
         dkl = centers[None, :, :] - centers[:, None, :]  # (k, l, 2): from k to l

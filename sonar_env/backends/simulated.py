@@ -38,7 +38,9 @@ class SimulatedBackend(AcquisitionBackend):
         self.scene = scene if scene is not None else Scene()
         self.rig = rig if rig is not None else Rig.paper()
         self.medium = medium if medium is not None else Medium()
-        self.simulator = EchoSimulator(self.rig, self.medium, walls=walls, second_order=second_order)
+        self.simulator = EchoSimulator(
+            self.rig, self.medium, walls=walls, second_order=second_order
+        )
         self.n_tx = self.rig.n_tx
         self.n_rx = self.rig.n_rx
         self.n_samples = self.rig.n_samples

@@ -48,8 +48,14 @@ def write_figures(report: dict[str, Any], extras: dict[str, Any], folder: Path) 
     window = H[0, 0, start : start + 300, :]
     fig, ax = plt.subplots(figsize=(7, 4.5))
     lim = np.abs(window).max()
-    im = ax.imshow(window, aspect="auto", cmap="RdBu_r", vmin=-lim, vmax=lim,
-                   extent=(-0.5, window.shape[1] - 0.5, start + 300, start))
+    im = ax.imshow(
+        window,
+        aspect="auto",
+        cmap="RdBu_r",
+        vmin=-lim,
+        vmax=lim,
+        extent=(-0.5, window.shape[1] - 0.5, start + 300, start),
+    )
     ax.set_xlabel("column of H (ROI cell, row-major from the bar)")
     ax.set_ylabel("sample (tx S1 -> rx S1)")
     ax.set_title(f"Fig. 4: calibrated H, S1 channel ({exp.H.provenance})")
@@ -65,7 +71,9 @@ def write_figures(report: dict[str, Any], extras: dict[str, Any], folder: Path) 
         eps = exp.novelty[kind]
         ax.axhline(eps, color="red", lw=1.5, label=f"chosen eps = {eps:.3f}")
         ax.set_xlabel("OMP iteration")
-        ax.set_title(f"Fig. 6{'a' if kind == 'R' else 'b'}: novelty, {'real' if kind == 'R' else 'complex'} model")
+        ax.set_title(
+            f"Fig. 6{'ab'[kind == 'C']}: novelty, {'complex' if kind == 'C' else 'real'} model"
+        )
         ax.set_ylim(1e-4, 1.5)
         ax.legend(loc="upper right")
     axes[0].set_ylabel("drop of the normalised residual norm")
@@ -79,7 +87,11 @@ def write_figures(report: dict[str, Any], extras: dict[str, Any], folder: Path) 
             fig, axes = plt.subplots(2, 3, figsize=(9, 6.3))
             for ax, alg in zip(axes.ravel(), ALGORITHMS, strict=True):
                 image, det = scored["examples"][s][alg]
-                img = det[..., b].astype(float) if after else image[..., b] / max(image[..., b].max(), 1e-12)
+                img = (
+                    det[..., b].astype(float)
+                    if after
+                    else image[..., b] / max(image[..., b].max(), 1e-12)
+                )
                 ax.imshow(img, cmap="gray_r", vmin=0, vmax=1)
                 for r, cc in cells:
                     ax.add_patch(plt.Circle((cc, r), 0.42, fill=False, color="tab:red", lw=1.5))

@@ -57,8 +57,10 @@ PAPER_RESULTS: dict[str, Any] = {
         "TIKH-C": {"one": (100.0, 0.0), "two": (91.7, 0.0), "three": (86.7, 0.0)},
         "OMP-C": {"one": (100.0, 0.0), "two": (91.7, 0.0), "three": (86.7, 0.0)},
     },
-    "thresholds": {"R": {"one": 0.30, "two": 0.20, "three": 0.15},
-                   "C": {"one": 0.70, "two": 0.45, "three": 0.50}},
+    "thresholds": {
+        "R": {"one": 0.30, "two": 0.20, "three": 0.15},
+        "C": {"one": 0.70, "two": 0.45, "three": 0.50},
+    },
     "lambda": {"R": 0.5626, "C": 0.3106},
     "novelty": {"R": 0.03, "C": 0.1},
 }
@@ -95,7 +97,9 @@ class PaperSetup:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.temperature_drift_c) and abs(self.temperature_drift_c) <= 20):
-            raise ValueError(f"temperature_drift_c must be within +-20 C, got {self.temperature_drift_c}")
+            raise ValueError(
+                f"temperature_drift_c must be within +-20 C, got {self.temperature_drift_c}"
+            )
         if not (math.isfinite(self.placement_jitter_m) and 0 <= self.placement_jitter_m <= 0.01):
             raise ValueError(
                 f"placement_jitter_m must be 0..0.01 m (a pole stays in its cell), "
@@ -104,7 +108,9 @@ class PaperSetup:
         if int(self.repeats) != self.repeats or self.repeats < 1:
             raise ValueError(f"repeats must be a positive integer, got {self.repeats}")
         if self.complex_model not in ("analytic", "baseband"):
-            raise ValueError(f"complex_model must be 'analytic' or 'baseband', got {self.complex_model!r}")
+            raise ValueError(
+                f"complex_model must be 'analytic' or 'baseband', got {self.complex_model!r}"
+            )
 
 
 @dataclass
@@ -143,9 +149,15 @@ class PaperExperiment:
         self.pose = Pose()
         s = self.setup
         cal_rng = np.random.default_rng([self.seed, 0])
-        self.cal_backend = SimulatedBackend(rig=s.rig, medium=s.medium, walls=False, second_order=s.second_order)
-        test_medium = replace(s.medium, temperature_c=s.medium.temperature_c + s.temperature_drift_c)
-        self.backend = SimulatedBackend(rig=s.rig, medium=test_medium, walls=False, second_order=s.second_order)
+        self.cal_backend = SimulatedBackend(
+            rig=s.rig, medium=s.medium, walls=False, second_order=s.second_order
+        )
+        test_medium = replace(
+            s.medium, temperature_c=s.medium.temperature_c + s.temperature_drift_c
+        )
+        self.backend = SimulatedBackend(
+            rig=s.rig, medium=test_medium, walls=False, second_order=s.second_order
+        )
 
         def place(cell: int | None, xy: tuple[float, float] | None) -> None:
             if xy is None:
@@ -154,10 +166,20 @@ class PaperExperiment:
             jitter = cal_rng.normal(0.0, s.placement_jitter_m, 2)
             self.cal_backend.scene = Scene([Cylinder(xy[0] + jitter[0], xy[1] + jitter[1])])
 
-        self.background = measure_background(self.cal_backend, place, s.repeats, cal_rng, self.pose).ravel()
-        self.H = calibrate(self.cal_backend, self.grid, place, s.repeats, cal_rng, progress,
-                           pose=self.pose, background=self.background.reshape(s.rig.n_tx, s.rig.n_rx, -1),
-                           carrier_hz=s.rig.center_frequency_hz)
+        self.background = measure_background(
+            self.cal_backend, place, s.repeats, cal_rng, self.pose
+        ).ravel()
+        self.H = calibrate(
+            self.cal_backend,
+            self.grid,
+            place,
+            s.repeats,
+            cal_rng,
+            progress,
+            pose=self.pose,
+            background=self.background.reshape(s.rig.n_tx, s.rig.n_rx, -1),
+            carrier_hz=s.rig.center_frequency_hz,
+        )
         self.models = {"R": self._model(self.H, "R"), "C": self._model(self.H, "C")}
         self.lam: dict[str, float] = {}
         self.novelty: dict[str, float] = {}
@@ -203,7 +225,9 @@ class PaperExperiment:
         return t
 
     # ------------------------------------------------------------ algorithms
-    def images(self, algorithm: str, g: NDArray[np.float64]) -> tuple[NDArray, NDArray[np.bool_] | None]:
+    def images(
+        self, algorithm: str, g: NDArray[np.float64]
+    ) -> tuple[NDArray, NDArray[np.bool_] | None]:
         """Images (rows, cols, B) of raw measurements g (m, B); OMP also returns its detections."""
         method, kind = algorithm.split("-")
         model = self.models[kind]
@@ -215,12 +239,16 @@ class PaperExperiment:
         rec = recon.omp(model, gt, max_atoms=self.setup.max_atoms, novelty=self.novelty[kind])
         return rec.image, rec.image > 0
 
-    def detections(self, algorithm: str, set_name: str, g: NDArray[np.float64]) -> tuple[NDArray, NDArray[np.bool_]]:
+    def detections(
+        self, algorithm: str, set_name: str, g: NDArray[np.float64]
+    ) -> tuple[NDArray, NDArray[np.bool_]]:
         """Images and detected cells (thresholded for PINV/TIKH, the support for OMP)."""
         image, det = self.images(algorithm, g)
         if det is None:
             th = self.thresholds[algorithm][set_name]
-            det = np.stack([recon.threshold_image(image[..., b], th) for b in range(image.shape[-1])], axis=-1)
+            det = np.stack(
+                [recon.threshold_image(image[..., b], th) for b in range(image.shape[-1])], axis=-1
+            )
         return image, det
 
     # ----------------------------------------------------------------- tuning
@@ -251,7 +279,9 @@ class PaperExperiment:
                 tr = [self._truth(c) for c in self.sets[s]]
                 self.thresholds[algorithm][s] = _plateau_threshold(imgs, tr)
 
-    def _choose_novelty(self, model: SensingMatrix, gt: NDArray, truths: list[NDArray[np.bool_]]) -> float:
+    def _choose_novelty(
+        self, model: SensingMatrix, gt: NDArray, truths: list[NDArray[np.bool_]]
+    ) -> float:
         """The eps where the novelty curves part, from the exact training maps it gives.
 
         A true pole brings a residual drop of 0.3-0.9 of the normalised signal, a spurious
@@ -294,16 +324,26 @@ class PaperExperiment:
                     if missed:
                         occ = self.backend.simulator.occlusion(test.scenes[s][b], self.pose)
                         labels = [bool(occ.shadowed[i]) for i, c in enumerate(cells) if not d[c]]
-                        misses.append({"algorithm": algorithm, "set": s, "config": b,
-                                       "obstacles": [list(c) for c in cells], "missed": missed,
-                                       "shadowed": all(labels), "shadowed_each": labels})
+                        misses.append(
+                            {
+                                "algorithm": algorithm,
+                                "set": s,
+                                "config": b,
+                                "obstacles": [list(c) for c in cells],
+                                "missed": missed,
+                                "shadowed": all(labels),
+                                "shadowed_each": labels,
+                            }
+                        )
                 examples[s][algorithm] = (image, det)
                 euclid[s][algorithm] = dists
                 results[algorithm][s] = {
-                    "score": exact, "n": len(configs),
+                    "score": exact,
+                    "n": len(configs),
                     "tp_rate": tp / n_true if n_true else 0.0,
                     "fp_rate": fp / n_empty if n_empty else 0.0,
-                    "euclid_median": float(np.median(dists)), "euclid_mean": float(np.mean(dists)),
+                    "euclid_median": float(np.median(dists)),
+                    "euclid_mean": float(np.mean(dists)),
                 }
         kw = {}
         for s in self.sets:
@@ -313,8 +353,13 @@ class PaperExperiment:
             except ValueError:  # every distance identical: no ranking to test
                 h, p = 0.0, 1.0
             kw[s] = {"H": h if math.isfinite(h) else 0.0, "p": p if math.isfinite(p) else 1.0}
-        return {"algorithms": results, "misses": misses, "kruskal_wallis": kw,
-                "euclid": euclid, "examples": examples}
+        return {
+            "algorithms": results,
+            "misses": misses,
+            "kruskal_wallis": kw,
+            "euclid": euclid,
+            "examples": examples,
+        }
 
     # ------------------------------------------------------------ second pose
     def orbit_pose(self, degrees: float) -> Pose:
@@ -327,7 +372,11 @@ class PaperExperiment:
         return Pose(x, y, self.pose.heading + a)
 
     def second_look(
-        self, test: _Draw, misses: list[dict[str, Any]], pose: Pose, model: SensingMatrix | None,
+        self,
+        test: _Draw,
+        misses: list[dict[str, Any]],
+        pose: Pose,
+        model: SensingMatrix | None,
         rng: np.random.Generator,
     ) -> dict[str, Any]:
         """Read every OMP-C miss again from ``pose``; count those whose missed poles are found.
@@ -345,15 +394,32 @@ class PaperExperiment:
             if model is None:
                 mdl = self.models["C"]
                 rec = recon.omp(mdl, self._signal(mdl, g), self.setup.max_atoms, self.novelty["C"])
-                found = {tuple(int(v) for v in self.grid.cell_of(self.pose.to_bar(pose.to_world(
-                    self.grid.centers[i])))[0]) for i in np.flatnonzero(rec.image.ravel() > 0)}
+                found = {
+                    tuple(
+                        int(v)
+                        for v in self.grid.cell_of(
+                            self.pose.to_bar(pose.to_world(self.grid.centers[i]))
+                        )[0]
+                    )
+                    for i in np.flatnonzero(rec.image.ravel() > 0)
+                }
             else:
-                rec = recon.omp(model, self._signal(model, g), self.setup.max_atoms, self.novelty["C"])
-                found = {divmod(int(i), self.grid.cols) for i in np.flatnonzero(np.ravel(rec.image) > 0)}
+                rec = recon.omp(
+                    model, self._signal(model, g), self.setup.max_atoms, self.novelty["C"]
+                )
+                found = {
+                    divmod(int(i), self.grid.cols) for i in np.flatnonzero(np.ravel(rec.image) > 0)
+                }
             ok = all(tuple(c) in found for c in m["missed"])
             resolved += ok
-            cases.append({"obstacles": m["obstacles"], "missed": m["missed"],
-                          "found": sorted([list(c) for c in found]), "resolved": ok})
+            cases.append(
+                {
+                    "obstacles": m["obstacles"],
+                    "missed": m["missed"],
+                    "found": sorted([list(c) for c in found]),
+                    "resolved": ok,
+                }
+            )
         return {"resolved": resolved, "total": len(cases), "cases": cases}
 
     def model_for_pose(self, pose: Pose) -> SensingMatrix:
@@ -432,25 +498,39 @@ def run_experiment(
         moves = [
             ("sideways 5 cm", exp.pose.compose(0.0, 0.05, 0.0)),
             ("sideways 10 cm", exp.pose.compose(0.0, 0.10, 0.0)),
-            ("sideways 10 cm, turned to face the ROI centre",
-             exp.pose.compose(0.0, 0.10, -math.atan2(0.10, exp.grid.center[0]))),
+            (
+                "sideways 10 cm, turned to face the ROI centre",
+                exp.pose.compose(0.0, 0.10, -math.atan2(0.10, exp.grid.center[0])),
+            ),
             ("orbit 30 deg", exp.orbit_pose(30.0)),
             ("orbit 45 deg", exp.orbit_pose(45.0)),
             ("orbit 90 deg", exp.orbit_pose(90.0)),
         ]
         for name, pose in moves:
             res = exp.second_look(test, scored["misses"], pose, exp.model_for_pose(pose), test_rng)
-            alts.append({"name": name, "pose": [pose.x, pose.y, math.degrees(pose.heading)],
-                         "resolved": res["resolved"], "total": res["total"], "H": "model"})
+            alts.append(
+                {
+                    "name": name,
+                    "pose": [pose.x, pose.y, math.degrees(pose.heading)],
+                    "resolved": res["resolved"],
+                    "total": res["total"],
+                    "H": "model",
+                }
+            )
         second["alternatives"] = alts
     s = exp.setup
     report = {
         "seed": exp.seed,
         "setup": {
-            "temperature_c": s.medium.temperature_c, "relative_humidity": s.medium.relative_humidity,
-            "temperature_drift_c": s.temperature_drift_c, "placement_jitter_m": s.placement_jitter_m,
-            "repeats": s.repeats, "second_order": s.second_order, "noise_lsb": s.rig.noise_lsb,
-            "adc_bits": s.rig.adc_bits, "complex_model": s.complex_model,
+            "temperature_c": s.medium.temperature_c,
+            "relative_humidity": s.medium.relative_humidity,
+            "temperature_drift_c": s.temperature_drift_c,
+            "placement_jitter_m": s.placement_jitter_m,
+            "repeats": s.repeats,
+            "second_order": s.second_order,
+            "noise_lsb": s.rig.noise_lsb,
+            "adc_bits": s.rig.adc_bits,
+            "complex_model": s.complex_model,
             "complex_model_note": "-C: analytic signal (Hilbert transform per channel), full rate",
             "H_provenance": exp.H.provenance,
         },
@@ -458,12 +538,18 @@ def run_experiment(
             "three_obstacle_pairs": [[list(a), list(b)] for a, b in THREE_OBSTACLE_PAIRS],
             "center": [2, 2],
         },
-        "chosen": {"lambda": exp.lam, "novelty": exp.novelty, "thresholds": exp.thresholds,
-                   "rules": {"lambda": "median of per-scene L-curve corners (training draw)",
-                             "novelty": "geometric middle of the eps plateau within 5% of the "
-                                        "most exact OMP maps (training draw)",
-                             "thresholds": "ROC per set (training draw): fewest misclassified cells "
-                                           "(equal costs), middle of the plateau"}},
+        "chosen": {
+            "lambda": exp.lam,
+            "novelty": exp.novelty,
+            "thresholds": exp.thresholds,
+            "rules": {
+                "lambda": "median of per-scene L-curve corners (training draw)",
+                "novelty": "geometric middle of the eps plateau within 5% of the "
+                "most exact OMP maps (training draw)",
+                "thresholds": "ROC per set (training draw): fewest misclassified cells "
+                "(equal costs), middle of the plateau",
+            },
+        },
         "algorithms": scored["algorithms"],
         "kruskal_wallis": scored["kruskal_wallis"],
         "misses": scored["misses"],
@@ -484,13 +570,19 @@ def format_tables(report: dict[str, Any]) -> str:
                 continue
             ptp, pfp = PAPER_RESULTS["tp_fp"][a][s]
             psc = PAPER_RESULTS["score"].get(a, {}).get(s, "-")
-            lines.append(f"{a:<10} {s:<6} {r['score']:>3}/{r['n']:<3} ({psc!s:>3})   "
-                         f"{100 * r['tp_rate']:5.1f} ({ptp:5.1f})   {100 * r['fp_rate']:5.2f} ({pfp:5.2f})")
+            lines.append(
+                f"{a:<10} {s:<6} {r['score']:>3}/{r['n']:<3} ({psc!s:>3})   "
+                f"{100 * r['tp_rate']:5.1f} ({ptp:5.1f})   {100 * r['fp_rate']:5.2f} ({pfp:5.2f})"
+            )
     ch = report["chosen"]
-    lines.append(f"lambda: R {ch['lambda'].get('R', float('nan')):.4g} (paper 0.5626), "
-                 f"C {ch['lambda'].get('C', float('nan')):.4g} (paper 0.3106)")
-    lines.append(f"novelty eps: R {ch['novelty'].get('R', float('nan')):.3g} (paper 0.03), "
-                 f"C {ch['novelty'].get('C', float('nan')):.3g} (paper 0.1)")
+    lines.append(
+        f"lambda: R {ch['lambda'].get('R', float('nan')):.4g} (paper 0.5626), "
+        f"C {ch['lambda'].get('C', float('nan')):.4g} (paper 0.3106)"
+    )
+    lines.append(
+        f"novelty eps: R {ch['novelty'].get('R', float('nan')):.3g} (paper 0.03), "
+        f"C {ch['novelty'].get('C', float('nan')):.3g} (paper 0.1)"
+    )
     for a, th in ch["thresholds"].items():
         lines.append(f"threshold {a}: " + ", ".join(f"{s} {v:.2f}" for s, v in th.items()))
     sp = report["second_pose"]
