@@ -84,6 +84,11 @@ def _trtrs(dtype: np.dtype) -> Any:
 
 def _sq_norms(g: NDArray) -> NDArray[np.float64]:
     """Squared norm of every column of an (m, B) array."""
+    gt = g.T
+    if gt.flags.c_contiguous:
+        # The env's (B, m) batch seen as (m, B): one contiguous pass over (re, im) pairs.
+        flat = gt.view(gt.real.dtype) if g.dtype.kind == "c" else gt
+        return np.einsum("ij,ij->i", flat, flat)
     if g.dtype.kind == "c":
         gr = g.real
         gi = g.imag
@@ -279,13 +284,17 @@ class GreedySolver:
             if ols:
                 proj[kept] += wt.real**2 + wt.imag**2
             active = kept[norm_new[keep] > ZERO_RESIDUAL]
-        # L^H = W[:, S] per column; pad unused atoms with identity rows so one batched
-        # solve serves every column whatever its atom count.
+        # L^H gamma = z with L^H = W[:, S] upper triangular: back substitution vectorised
+        # over the batch; unused atoms have z = 0 and a unit diagonal, so gamma = 0 there.
         used = np.arange(K) < count[:, None]
-        U = W[np.arange(B)[:, None, None], np.arange(K)[None, :, None], S[:, None, :]]
-        both = used[:, :, None] & used[:, None, :]
-        U = np.where(both, U, np.eye(K, dtype=dtype))
-        gamma = np.linalg.solve(U, z[:, :, None])[:, :, 0]
+        n_used = int(count.max(initial=0))
+        gamma = np.zeros((B, K), dtype)
+        rows_b = np.arange(B)
+        for i in range(n_used - 1, -1, -1):
+            Ui = W[rows_b[:, None], i, S[:, i + 1 : n_used]]  # (B, n_used - i - 1)
+            acc = z[:, i] - np.einsum("bj,bj->b", Ui, gamma[:, i + 1 : n_used])
+            diag = W[rows_b, i, S[:, i]]
+            gamma[:, i] = np.where(used[:, i], acc / np.where(used[:, i], diag, 1.0), 0.0)
         coefT = np.zeros((B, n), dtype)
         rows = np.broadcast_to(np.arange(B)[:, None], (B, K))
         coefT[rows[used], S[used]] = gamma[used] / self.model.norms[S[used]]

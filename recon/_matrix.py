@@ -20,32 +20,34 @@ _MAX_ARRAYS = 32
 
 
 def _fingerprint(a: NDArray) -> tuple[Any, ...]:
-    flat = a.reshape(-1)
+    flat = a.reshape(-1, order="A")  # a view: only contiguous arrays are cached
     sample = flat[:: max(1, flat.size // 61)]
     return (a.shape, a.dtype.str, a.ctypes.data, sample.tobytes())
 
 
 def unwrap(H: SensingMatrix | NDArray) -> tuple[NDArray, RoiGrid | None, dict[str, Any]]:
-    """Return (matrix, grid or None, cache dict) for a SensingMatrix or a plain array."""
+    """Return (matrix, grid or None, cache dict) for a SensingMatrix or a plain array.
+
+    Raises:
+        ValueError: If a plain H is not a finite, non-empty 2-D matrix.
+    """
     if isinstance(H, SensingMatrix):
         return H.H, H.grid, H._cache
+    cacheable = isinstance(H, np.ndarray) and (H.flags.c_contiguous or H.flags.f_contiguous)
+    if cacheable:
+        hit = _ARRAY_CACHES.get(id(H))
+        # A hit was validated when it was stored: skip the O(m n) finiteness check.
+        if hit is not None and hit[0]() is H and hit[1] == _fingerprint(H):
+            return H, None, hit[2]
     a = as_matrix(H)
-    if a is not H:  # a converted copy cannot be recognised later: cache it nowhere
+    if not cacheable or a is not H:  # a converted copy cannot be recognised later
         return a, None, {}
-    key = id(a)
-    fp = _fingerprint(a)
-    hit = _ARRAY_CACHES.get(key)
-    if hit is not None and hit[0]() is a and hit[1] == fp:
-        return a, None, hit[2]
     if len(_ARRAY_CACHES) >= _MAX_ARRAYS:
-        for k in [k for k, v in _ARRAY_CACHES.items() if v[0]() is None] or list(_ARRAY_CACHES)[:1]:
+        dead = [k for k, v in _ARRAY_CACHES.items() if v[0]() is None]
+        for k in dead or list(_ARRAY_CACHES)[:1]:
             del _ARRAY_CACHES[k]
     cache: dict[str, Any] = {}
-    try:
-        ref = weakref.ref(a)
-    except TypeError:
-        return a, None, cache
-    _ARRAY_CACHES[key] = (ref, fp, cache)
+    _ARRAY_CACHES[id(a)] = (weakref.ref(a), _fingerprint(a), cache)
     return a, None, cache
 
 
