@@ -244,3 +244,22 @@ def test_save_is_atomic_on_failure(tmp_path, monkeypatch):
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["h.npz"]
     assert zipfile.is_zipfile(path)
+
+
+@pytest.mark.parametrize("model", ["analytic", "baseband"])
+def test_solvers_transform_raw_measurements_themselves(paper_h, model):
+    sm = paper_h.analytic() if model == "analytic" else paper_h.baseband(8)
+    rng = np.random.default_rng(8)
+    raw, _ = sparse_signals(paper_h.H, 2, rng)
+    g_raw, g_model = raw[0], sm.transform(raw[0])
+    for solver, kw in (
+        (recon.omp, {}),
+        (recon.ols, {}),
+        (recon.pinv, {}),
+        (recon.tikhonov, {"lam": 1e-3}),
+        (recon.fista, {"lam": 1e-3, "max_iter": 20}),
+    ):
+        a = solver(sm, g_raw, **kw)
+        b = solver(sm, g_model, **kw)
+        np.testing.assert_allclose(a.coef, b.coef, atol=1e-10)
+        assert a.image.shape == (5, 5)
