@@ -32,13 +32,12 @@ def strip_transmission(v1: NDArray[np.float64], v2: NDArray[np.float64]) -> NDAr
         bright fringe just outside the geometric shadow (up to +1.7 dB) is clipped at 1, so
         that the result is a loss, as :class:`Occlusion` reports it.
     """
-    s1, c1 = fresnel(v1)
-    s2, c2 = fresnel(v2)
-    dc = c2 - c1
-    ds = s2 - s1
+    s, c = fresnel(np.stack([v1, v2]))
+    dc = c[1] - c[0]
+    ds = s[1] - s[0]
     # (1+j)/2 (dc - j ds) = ((dc + ds) + j (dc - ds)) / 2
     re = 1.0 - 0.5 * (dc + ds)
-    im = -0.5 * (dc - ds)
+    im = 0.5 * (dc - ds)
     return np.minimum(np.sqrt(re * re + im * im), 1.0)
 
 

@@ -32,7 +32,7 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import ndtri
+from scipy.special import j1, ndtri
 
 from sonar_env.acoustics.directivity import piston_directivity
 from sonar_env.acoustics.medium import Medium
@@ -104,11 +104,14 @@ class EchoSimulator:
         self.taps = self.table.shape[1]
         self.n = r.n_transducers
         self.positions = r.position_array
+        self._px = self.positions[:, 0, None].copy()
+        self._py = self.positions[:, 1, None].copy()
         self.channel_amp = r.source_counts * r.channel_gains
         self.stride = r.n_samples + self.taps
         self._tap_index = np.arange(self.taps)
         self._eye = np.eye(self.n, dtype=bool)
         self.background = self._crosstalk()
+        self._last_scene: tuple[Scene, NDArray[np.float64], NDArray[np.float64]] | None = None
         self._lo = -float(r.full_scale)
         self._hi = float(r.full_scale - 1)
 
@@ -145,8 +148,8 @@ class EchoSimulator:
         self, scene: Scene, pose: Pose
     ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
         """Every echo path as (channel = tx * n_rx + rx, amplitude in counts, delay in s)."""
-        centers = pose.to_bar(scene.centers) if len(scene) else np.zeros((0, 2))
-        radii = scene.radii
+        world, radii = self._scene_arrays(scene)
+        centers = self._to_bar(world, pose)
         walls = self._walls_in_bar(scene, pose)
         parts = []
         if len(radii):
@@ -154,10 +157,10 @@ class EchoSimulator:
             parts.append(self._cylinder_paths(centers, radii, geo))
             if self.second_order and len(radii) > 1:
                 parts.append(self._second_order_paths(centers, radii, geo))
-        else:
-            geo = None
         if self.walls and walls[0].shape[0]:
             parts.append(self._wall_paths(walls, centers, radii))
+        if len(parts) == 1:
+            return parts[0]
         if not parts:
             return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
         ch = np.concatenate([p[0] for p in parts])
@@ -165,14 +168,36 @@ class EchoSimulator:
         delay = np.concatenate([p[2] for p in parts])
         return ch, amp, delay
 
+    def _scene_arrays(self, scene: Scene) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        # Scenes are immutable: the env reads one scene for many steps, so keep the last
+        # one's arrays (holding the scene keeps its id from being reused).
+        cached = self._last_scene
+        if cached is not None and cached[0] is scene:
+            return cached[1], cached[2]
+        world = scene.centers
+        radii = scene.radii
+        self._last_scene = (scene, world, radii)
+        return world, radii
+
+    @staticmethod
+    def _to_bar(world: NDArray[np.float64], pose: Pose) -> NDArray[np.float64]:
+        # Pose.to_bar, without building the rotation matrix on every call.
+        c, s = math.cos(pose.heading), math.sin(pose.heading)
+        dx = world[:, 0] - pose.x
+        dy = world[:, 1] - pose.y
+        out = np.empty_like(world)
+        out[:, 0] = dx * c + dy * s
+        out[:, 1] = dy * c - dx * s
+        return out
+
     def occlusion(self, scene: Scene, pose: Pose) -> Occlusion:
         """Shadowing labels of every pole, from the transmission the echoes use."""
         n_cyl = len(scene)
         if n_cyl == 0:
             empty = np.zeros((self.n, self.n, 0))
             return Occlusion(empty, empty.astype(bool), np.zeros(0, dtype=bool))
-        centers = pose.to_bar(scene.centers)
-        geo = self._legs(centers, scene.radii, self._walls_in_bar(scene, pose))
+        world, radii = self._scene_arrays(scene)
+        geo = self._legs(self._to_bar(world, pose), radii, self._walls_in_bar(scene, pose))
         t = geo["transmission"]
         gain = t[:, None, :] * t[None, :, :]
         shadowed_paths = gain < 10.0 ** (SHADOW_THRESHOLD_DB / 20.0)
@@ -196,28 +221,36 @@ class EchoSimulator:
         walls: tuple[NDArray[np.float64], NDArray[np.float64]],
     ) -> dict[str, NDArray[np.float64]]:
         """Ranges, directions, directivity and shadowing of transducer -> pole legs."""
-        dx = centers[None, :, 0] - self.positions[:, 0, None]  # (n, K)
-        dy = centers[None, :, 1] - self.positions[:, 1, None]
-        dist = np.sqrt(dx * dx + dy * dy)
-        inv = 1.0 / np.maximum(dist, 1e-9)
+        dx = centers[:, 0] - self._px  # (n, K)
+        dy = centers[:, 1] - self._py
+        dist = np.hypot(dx, dy)
+        inv = 1.0 / dist
         ux = dx * inv
         uy = dy * inv
-        directivity = piston_directivity(self.ka, ux)
-        directivity[dist <= radii] = 0.0
+        # Piston directivity (directivity.py) inlined: sin(theta) = |uy| for a +x-facing face.
+        x = np.abs(uy)
+        x *= self.ka
+        np.maximum(x, 1e-8, out=x)
+        directivity = j1(x)
+        directivity *= 2.0
+        directivity /= x
+        directivity *= (ux > 0.0) & (dist > radii)
         # Leg t -> reflection point of k, and every pole m as a strip across it.
-        length = (dist - radii)[:, :, None]
-        d1 = ux[:, :, None] * dx[:, None, :] + uy[:, :, None] * dy[:, None, :]  # (n, k, m)
-        h = ux[:, :, None] * dy[:, None, :] - uy[:, :, None] * dx[:, None, :]
-        d2 = length - d1
+        uxk, uyk = ux[:, :, None], uy[:, :, None]
+        dxm, dym = dx[:, None, :], dy[:, None, :]
+        d1 = uxk * dxm + uyk * dym  # (n, k, m): along the leg
+        h = uxk * dym - uyk * dxm  # signed clearance of m's centre
+        d2 = (dist - radii)[:, :, None] - d1
         between = (d1 > 0.0) & (d2 > 0.0) & self._not_self(len(radii))
-        t = np.ones(dist.shape)
         if between.any():
-            d1b, d2b, hb = d1[between], d2[between], h[between]
-            ab = np.broadcast_to(radii, d1.shape)[between]
-            scale = np.sqrt(2.0 * (d1b + d2b) / (self.wavelength * d1b * d2b))
-            strip = np.ones(d1.shape)
-            strip[between] = strip_transmission((hb - ab) * scale, (hb + ab) * scale)
-            t = strip.prod(axis=-1)
+            d1 = np.where(between, d1, 1.0)
+            d2 = np.where(between, d2, 1.0)
+            scale = np.sqrt((d1 + d2) / (d1 * d2) * (2.0 / self.wavelength))
+            v = np.stack([h - radii, h + radii]) * scale
+            v[:, ~between] = 50.0  # far off the leg: transmission 1
+            t = strip_transmission(v[0], v[1]).prod(axis=-1)
+        else:
+            t = np.ones(dist.shape)
         if walls[0].shape[0]:
             start = np.broadcast_to(self.positions[:, None, :], (*dist.shape, 2))
             end = centers[None] - radii[None, :, None] * np.stack([ux, uy], axis=-1)
