@@ -385,7 +385,7 @@ class EchoSimulator:
         values *= amp[:, None]
         flat = np.bincount(
             index.ravel(), weights=values.ravel(), minlength=self.n * self.n * self.stride
-        )
+        ).astype(np.float64, copy=False)  # weighted bincount is float64 already
         out = flat.reshape(self.n, self.n, self.stride)[:, :, :n_samples]
         return out + background if background is not None else out.copy()
 
