@@ -225,7 +225,7 @@ DESCRIPTIONS = {
 }
 
 
-def run_benchmark(repeats: int = 3, min_time: float = 0.5) -> dict[str, Any]:
+def run_benchmark(repeats: int = 5, min_time: float = 0.5) -> dict[str, Any]:
     """Run every measurement and return the JSON-ready report."""
     rng = np.random.default_rng(2020)
     report: dict[str, Any] = {
@@ -278,7 +278,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--json", type=Path, required=True, metavar="PATH", help="write results here"
     )
-    parser.add_argument("--repeats", type=int, default=3, help="best-of-N repeats (default 3)")
+    # Best of 5 rather than 3: on a shared 2-core machine a neighbour's burst can slow a
+    # threaded BLAS call tenfold, and the best repeat is the one that measures our code.
+    parser.add_argument("--repeats", type=int, default=5, help="best-of-N repeats (default 5)")
     parser.add_argument(
         "--min-time",
         type=float,

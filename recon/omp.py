@@ -16,8 +16,9 @@ class OMPSolver(GreedySolver):
     columns normalised, stop when the residual norm drops by less than ``novelty`` from
     one iteration to the next; the atom that brought too little novelty is not kept.
     ``novelty=0`` runs exactly ``max_atoms`` iterations, except that it also stops once the
-    residual is zero to rounding (nothing is left to explain) or when the next atom is
-    linearly dependent on the support (G_SS would be singular).
+    residual is below 1e-6 of ||g|| (nothing is left to explain, and the closed-form
+    residual update cannot resolve less) or when the next atom is linearly dependent on
+    the support (G_SS would be singular).
 
     Args:
         H: A :class:`SensingMatrix` or an (m, n) real or complex array.
