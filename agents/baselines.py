@@ -1,0 +1,169 @@
+"""Baseline policies: static (the paper), random, a look-behind heuristic, next-best-view.
+
+Every policy sees only what the env observes (maps and pose), never ground truth, so each
+runs unchanged on the real board. A policy is called once per step::
+
+    policy.reset(env)                 # at the start of an episode
+    action = policy(obs)              # then every step
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sonar_env.envs.sonar_mapping import SonarMappingEnv
+from sonar_env.geometry import Pose
+from sonar_env.robot import MOVES, Action, Robot
+
+
+class Policy(abc.ABC):
+    """A policy over the discrete actions of :class:`SonarMappingEnv`."""
+
+    name: str = "policy"
+
+    def reset(self, env: SonarMappingEnv, rng: np.random.Generator) -> None:
+        """Start an episode; ``env`` gives the geometry (world grid, ROI, motion steps)."""
+        self.env, self.rng, self.t = env, rng, 0
+
+    def __call__(self, obs: dict[str, NDArray[Any]]) -> int:
+        """The action for this observation."""
+        self.t += 1
+        return int(self.act(obs))
+
+    @abc.abstractmethod
+    def act(self, obs: dict[str, NDArray[Any]]) -> int:
+        """Choose an action (``self.t`` counts calls in this episode, from 1)."""
+
+
+class StaticPolicy(Policy):
+    """The paper's method: the one reading taken at reset, then STOP."""
+
+    name = "static"
+
+    def act(self, obs: dict[str, NDArray[Any]]) -> int:
+        return Action.STOP
+
+
+class RandomPolicy(Policy):
+    """Random moves, then STOP after ``budget`` steps."""
+
+    name = "random"
+
+    def __init__(self, budget: int = 6) -> None:
+        self.budget = budget
+
+    def act(self, obs: dict[str, NDArray[Any]]) -> int:
+        if self.t > self.budget:
+            return Action.STOP
+        return int(self.rng.choice(sorted(MOVES)))
+
+
+def _maps(env: SonarMappingEnv, obs: dict[str, NDArray[Any]]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Occupancy probability and observed mask from an observation, shape (ny, nx)."""
+    shape = env.world.shape
+    occ = np.asarray(obs["occupancy"], dtype=float).reshape(shape)
+    seen = np.asarray(obs["observed"], dtype=float).reshape(shape) > 0
+    if env._as_image:
+        occ = occ / 255.0
+    return occ, seen
+
+
+def hidden_cells(env: SonarMappingEnv, obs: dict[str, NDArray[Any]], depth: float = 0.12) -> NDArray[np.float64]:
+    """World centres of never-observed cells within ``depth`` behind a detected obstacle.
+
+    These are where a shadowed obstacle can hide: what the paper's "move and look again"
+    is for.
+    """
+    occ, seen = _maps(env, obs)
+    centres = env.world.centers
+    det = centres[occ > 0.5]
+    unknown = centres[~seen]
+    if len(det) == 0 or len(unknown) == 0:
+        return np.zeros((0, 2))
+    d = np.linalg.norm(unknown[:, None] - det[None], axis=-1)
+    return unknown[(d <= depth).any(axis=1)]
+
+
+class HeuristicPolicy(Policy):
+    """Look behind what was found: orbit one way, then the other, STOP when nothing hides.
+
+    After each reading, the cells just behind the detected obstacles that have never been
+    observed are the candidates for a shadowed obstacle. While any remain, the bar orbits
+    the point it looks at: ``sweep`` steps to the left, then back and as many to the right.
+    """
+
+    name = "heuristic"
+
+    def __init__(self, sweep: int = 2, min_hidden: int = 1) -> None:
+        self.sweep, self.min_hidden = sweep, min_hidden
+
+    def act(self, obs: dict[str, NDArray[Any]]) -> int:
+        if len(hidden_cells(self.env, obs)) < self.min_hidden:
+            return Action.STOP
+        plan = [Action.ORBIT_LEFT] * self.sweep + [Action.ORBIT_RIGHT] * (2 * self.sweep)
+        return plan[self.t - 1] if self.t <= len(plan) else Action.STOP
+
+
+class NextBestViewPolicy(Policy):
+    """Greedy next-best-view: the move whose predicted information gain is largest.
+
+    For each candidate move, the map's own inverse sensor model (the one the fusion uses)
+    predicts which cells the reading would observe from the new pose: those in the ROI
+    footprint and not in the acoustic shadow of an obstacle already on the map. The gain
+    is the entropy of those cells near detected obstacles; the move cost is subtracted.
+    STOP when no move gains ``min_gain`` bits.
+    """
+
+    name = "nbv"
+
+    def __init__(self, min_gain: float = 1.0, cost_per_metre: float = 5.0, near: float = 0.15) -> None:
+        self.min_gain, self.cost_per_metre, self.near = min_gain, cost_per_metre, near
+
+    def act(self, obs: dict[str, NDArray[Any]]) -> int:
+        env = self.env
+        occ, _ = _maps(env, obs)
+        centres = env.world.centers.reshape(-1, 2)
+        p = np.clip(occ.reshape(-1), 1e-6, 1 - 1e-6)
+        entropy = -(p * np.log2(p) + (1 - p) * np.log2(1 - p))
+        det = centres[p > 0.5]
+        if len(det) == 0:
+            return Action.ACQUIRE if self.t == 1 else Action.STOP
+        near = (np.linalg.norm(centres[:, None] - det[None], axis=-1) <= self.near).any(axis=1)
+        weight = entropy * near
+        pose = _pose(obs, env)
+        robot: Robot = env.robot
+        best, best_value = int(Action.STOP), self.min_gain
+        for a in sorted(MOVES):
+            target = robot.target(pose, a)
+            if not env.world.contains(np.array([target.x, target.y])):
+                continue
+            if len(det) and np.min(np.hypot(det[:, 0] - target.x, det[:, 1] - target.y)) < robot.config.min_obstacle_distance:
+                continue
+            gain = float(weight[self._observed_from(target, det)].sum())
+            value = gain - self.cost_per_metre * np.hypot(target.x - pose.x, target.y - pose.y)
+            if value > best_value:
+                best, best_value = int(a), value
+        return best
+
+    def _observed_from(self, pose: Pose, detections: NDArray[np.float64]) -> NDArray[np.int64]:
+        cells, _, bar = self.env.map.footprint(pose)
+        return cells[~self.env.map.in_shadow(bar, pose.to_bar(detections))]
+
+
+def _pose(obs: dict[str, NDArray[Any]], env: SonarMappingEnv) -> Pose:
+    """The believed pose back from the observation's scaled pose vector."""
+    x, y, c, s = (float(v) for v in obs["pose"])
+    x0, y0 = env.world.origin
+    return Pose(x0 + (x + 1) / 2 * env.world.width, y0 + (y + 1) / 2 * env.world.height, float(np.arctan2(s, c)))
+
+
+BASELINES: dict[str, type[Policy]] = {
+    "static": StaticPolicy,
+    "random": RandomPolicy,
+    "heuristic": HeuristicPolicy,
+    "nbv": NextBestViewPolicy,
+}

@@ -1,0 +1,49 @@
+"""A features extractor for the mapping observation: one small CNN over both maps + the pose.
+
+SB3's default ``CombinedExtractor`` gives each image key its own NatureCNN, whose 8x8
+stride-4 first layer blurs 2.5 cm cells away. Stacking occupancy and observed into one
+2-channel image keeps the cell-level detail that says "something may hide behind this".
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import torch
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+
+class MapFeatures(BaseFeaturesExtractor):
+    """CNN over the stacked (occupancy, observed) maps, concatenated with the pose vector.
+
+    Args:
+        observation_space: The env's Dict space (keys occupancy, observed, pose).
+        features_dim: Output size of the map branch.
+    """
+
+    def __init__(self, observation_space: gym.spaces.Dict, features_dim: int = 128) -> None:
+        pose_dim = int(observation_space["pose"].shape[0])
+        super().__init__(observation_space, features_dim + pose_dim)
+        shape = observation_space["occupancy"].shape
+        self.image = len(shape) == 3
+        if self.image:
+            self.cnn = nn.Sequential(
+                nn.Conv2d(2, 16, 3, stride=1, padding=1),
+                nn.ReLU(),
+                nn.Conv2d(16, 32, 3, stride=2, padding=1),
+                nn.ReLU(),
+                nn.Conv2d(32, 32, 3, stride=2, padding=1),
+                nn.ReLU(),
+                nn.Flatten(),
+            )
+            with torch.no_grad():
+                n = self.cnn(torch.zeros(1, 2, *shape[1:])).shape[1]
+        else:
+            self.cnn = nn.Flatten()
+            n = 2 * int(shape[0])
+        self.head = nn.Sequential(nn.Linear(n, features_dim), nn.ReLU())
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Features of a batch of observations (images already scaled to [0, 1] by SB3)."""
+        maps = torch.cat([obs["occupancy"], obs["observed"]], dim=1)
+        return torch.cat([self.head(self.cnn(maps)), obs["pose"]], dim=1)

@@ -1,0 +1,94 @@
+"""`sonar-env bench env`: environment steps per second, one env and vectorised.
+
+Random actions from a seeded action space; episodes that end are reset inside the timed
+loop, so the numbers include scene generation and the first acquisition of each episode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from sonar_env.envs import ENV_ID, register_envs
+
+
+def _time(step: Any, seconds: float) -> float:
+    """Calls of ``step`` per second over at least ``seconds`` (after a warm-up)."""
+    for _ in range(20):
+        step()
+    n, t0 = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - t0) < seconds:
+        for _ in range(50):
+            step()
+        n += 50
+    return n / elapsed
+
+
+def single_steps_per_s(seconds: float, seed: int = 0) -> float:
+    """Steps per second of one ``gym.make`` env (wrappers included)."""
+    env = gym.make(ENV_ID)
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+
+    def step() -> None:
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        if term or trunc:
+            env.reset()
+
+    rate = _time(step, seconds)
+    env.close()
+    return rate
+
+
+def vector_steps_per_s(mode: str, n_envs: int, seconds: float, seed: int = 0) -> float:
+    """Env steps per second (summed over sub-envs) of ``gym.make_vec``; vector envs autoreset."""
+    vec = gym.make_vec(ENV_ID, num_envs=n_envs, vectorization_mode=mode)
+    vec.reset(seed=seed)
+    vec.action_space.seed(seed)
+    rate = _time(lambda: vec.step(vec.action_space.sample()), seconds) * n_envs
+    vec.close()
+    return rate
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """CLI arguments of `sonar-env bench env`."""
+    parser.add_argument("--json", type=Path, required=True, help="where to write the results")
+    parser.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the benchmark and write JSON."""
+    register_envs()
+    single = single_steps_per_s(args.seconds)
+    vector: dict[str, float] = {}
+    for mode, n in (("sync", 8), ("async", 2), ("async", 4)):
+        vector[f"{mode}_{n}"] = vector_steps_per_s(mode, n, args.seconds)
+    if gym.spec(ENV_ID).vector_entry_point is not None:
+        for n in (16, 64):
+            vector[f"vector_entry_point_{n}"] = vector_steps_per_s("vector_entry_point", n, args.seconds)
+    best = max(vector, key=vector.__getitem__)
+    out = {
+        "steps_per_s_single": single,
+        "steps_per_s_vector": vector[best],
+        "vector_mode": best.rsplit("_", 1)[0],
+        "n_envs": int(best.rsplit("_", 1)[1]),
+        "vector_all": vector,
+        "ratio_vector_to_single": vector[best] / single,
+        "env": ENV_ID,
+        "what": "random actions, resets inside the timed loop, default config (OMP-C, baseband H)",
+        "cpu_count": os.cpu_count(),
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(out, indent=2))
+    print(json.dumps({k: out[k] for k in ("steps_per_s_single", "steps_per_s_vector", "vector_mode", "n_envs")}))
+    return 0

@@ -1,0 +1,444 @@
+"""SonarMapping: move a sonar bar to resolve obstacles that hide behind others."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from recon import RoiGrid, SensingMatrix
+from sonar_env.acoustics import Medium, Rig, occlusion
+from sonar_env.backends.base import AcquisitionBackend
+from sonar_env.backends.simulated import SimulatedBackend
+from sonar_env.envs.rewards import RewardConfig, RewardName, infogain_reward, shadow_reward
+from sonar_env.geometry import Pose
+from sonar_env.mapping import FusionConfig, OccupancyMap, WorldGrid, score_map
+from sonar_env.robot import MOVES, Action, MotionConfig, Robot, motion_cost
+from sonar_env.scenarios import DIFFICULTIES, Scenario, ScenarioConfig, ScenarioGenerator
+from sonar_env.scene import Scene
+from sonar_env.sensing import default_sensing_matrix, simulated_background
+from sonar_env.sensor import Reading, SolverName, SonarSensor
+
+Geometry = Literal["arena", "paper"]
+#: SB3's NatureCNN needs at least 36 x 36 pixels; smaller maps are observed as flat vectors.
+MIN_IMAGE_SIDE = 36
+
+
+@dataclass(frozen=True)
+class GeometryPreset:
+    """World, ROI and scenario defaults of a named geometry."""
+
+    world: WorldGrid
+    roi: RoiGrid
+    scenario: ScenarioConfig
+
+
+GEOMETRIES: dict[str, GeometryPreset] = {
+    # A 1 m x 1 m arena and a 9 x 9 ROI (22.5 cm) 60 cm ahead: the cluster of obstacles stays
+    # in view from every pose that faces it.
+    "arena": GeometryPreset(WorldGrid(1.0, 1.0, 0.025), RoiGrid(9, 9, 0.025, (0.60, 0.0)), DIFFICULTIES["medium"]),
+    # The paper's floor (125 cm long, 30 cm wide) and its 5 x 5 ROI of 2.5 cm cells.
+    "paper": GeometryPreset(
+        WorldGrid(1.25, 0.30, 0.025),
+        RoiGrid.paper(),
+        replace(DIFFICULTIES["medium"], cluster_radius=0.05, n_obstacles=(2, 3), start_jitter_xy=0.01),
+    ),
+}
+
+
+class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
+    """
+    ## Description
+
+    A bar of four 50 kHz transducers stands on the floor of an arena with vertical
+    cylinders (2.5 cm poles). Each acquisition fires every transducer in turn and records on
+    all four (16 channels); Orthogonal Matching Pursuit over the complex (analytic, baseband)
+    sensing matrix H (OMP-C, Ortiz et al., Sensors 2020) reconstructs the obstacles on a
+    grid in the bar's frame, and the reading is fused into a log-odds map of the world.
+    From one pose, an obstacle behind another on the line of sight is *shadowed* and missed;
+    the agent moves the bar (translations, turns, orbits about the point it looks at) to see
+    behind the obstacles it has found, and says STOP when it believes the map complete.
+
+    ## Action Space
+
+    ``Discrete(10)`` by default (``action_type="discrete"``):
+
+    | Num | Action      | Effect                                                      |
+    |-----|-------------|-------------------------------------------------------------|
+    | 0   | STOP        | end the episode (no acquisition)                            |
+    | 1   | ACQUIRE     | acquire again without moving                                |
+    | 2   | FORWARD     | move 5 cm along the bar's heading, then acquire             |
+    | 3   | BACKWARD    | move 5 cm backwards, then acquire                           |
+    | 4   | LEFT        | move 5 cm to the bar's left, then acquire                   |
+    | 5   | RIGHT       | move 5 cm to the bar's right, then acquire                  |
+    | 6   | TURN_LEFT   | turn 10 deg counter-clockwise, then acquire                 |
+    | 7   | TURN_RIGHT  | turn 10 deg clockwise, then acquire                         |
+    | 8   | ORBIT_LEFT  | orbit 15 deg counter-clockwise about the point 60 cm ahead   |
+    | 9   | ORBIT_RIGHT | orbit 15 deg clockwise about the point 60 cm ahead           |
+
+    With ``action_type="continuous"``: ``Box(-1, 1, (3,), float32)``, (dx, dy, dheading) in
+    the bar's frame scaled by 10 cm, 10 cm and 20 deg; every step acquires and there is no
+    STOP (episodes end by truncation). A move into a wall or within 30 cm of an obstacle is
+    refused: the bar stays, acquires, and pays the ``blocked`` penalty.
+
+    ## Observation Space
+
+    A ``Dict`` (never ground truth):
+
+    | Key         | Space                                   | Meaning                                           |
+    |-------------|-----------------------------------------|---------------------------------------------------|
+    | occupancy   | Box(0, 255, (1, ny, nx), uint8)         | occupancy probability of each world cell x 255    |
+    | observed    | Box(0, 255, (1, ny, nx), uint8)         | times each cell was observed (hit or free), x 17, |
+    |             |                                         | saturating at 15; shadowed cells stay at 0        |
+    | pose        | Box(-1, 1, (4,), float32)               | x, y scaled to the arena, cos and sin of heading  |
+    | image       | Box(0, 1, (rows * cols,), float32)      | optional (``observe_image``): last bar-frame map  |
+    | echoes      | Box(-1, 1, (16 * n_samples,), float32)  | optional (``observe_echoes``): last raw capture   |
+
+    ``ny, nx`` is 40 x 40 in the default arena. Maps smaller than 36 x 36 (the "paper"
+    geometry) are flat ``float32`` vectors in [0, 1] instead, as SB3's CNN needs 36 pixels.
+
+    ## Rewards
+
+    ``reward="shadow"`` (privileged, simulation only): +1 per obstacle newly resolved (an
+    occupied cell within 3.75 cm), +1 more if it was shadowed at the start, the same taken
+    back if lost; -0.25 per false-positive cell that appears (refunded when it goes); on
+    STOP, -1 per obstacle still unresolved. ``reward="infogain"`` (no ground truth, works on
+    the board): 0.01 per bit of map entropy removed. Both pay 0.05 per acquisition, 0.2 per
+    metre moved (0.1 m per radian turned) and 0.1 for a refused move.
+
+    ## Starting State
+
+    A scenario drawn from ``self.np_random``: 2-4 cylinders placed off-grid within 9 cm of a
+    point 60 cm ahead of the start pose, at least one of them shadowed from it ("occluded"
+    mode); the bar starts near the middle of the arena's -x edge facing +x (+-3 cm, +-5 deg).
+    ``reset()`` acquires once from there. ``reset(options={"scene": Scene, "pose": Pose})``
+    runs a fixed scene.
+
+    ## Episode End
+
+    Terminated on STOP. Truncated after 20 steps (``max_episode_steps`` on the spec).
+
+    ## Arguments
+
+    ```python
+    gymnasium.make("sonar_env/SonarMapping-v0", render_mode=None, action_type="discrete",
+                   reward="shadow", geometry="arena", difficulty="medium")
+    ```
+
+    * ``action_type``: ``"discrete"`` or ``"continuous"``.
+    * ``reward``: ``"shadow"`` or ``"infogain"``.
+    * ``geometry``: ``"arena"`` (1 m x 1 m, 9 x 9 ROI) or ``"paper"`` (the paper's floor and
+      5 x 5 ROI).
+    * ``difficulty``: ``"easy"``, ``"medium"``, ``"hard"``; or pass ``scenario=ScenarioConfig``.
+    * ``solver``, ``solver_options``: any recon solver (OMP-C by default, 10 atoms).
+    * ``sensing_matrix``: a :class:`recon.SensingMatrix` or the path of a calibration file;
+      default: the model H of the ROI in complex baseband.
+    * ``background``: the empty-scene capture measured with the calibration; for the
+      simulator it is measured on the simulated rig.
+    * ``backend``: an :class:`~sonar_env.backends.base.AcquisitionBackend`; default: the
+      simulator. Without a simulated backend only ``reward="infogain"`` is possible.
+    * ``motion``, ``fusion``, ``rewards``, ``rig``, ``medium``: configuration dataclasses.
+    * ``observe_image``, ``observe_echoes``: add those keys to the observation.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        *,
+        action_type: Literal["discrete", "continuous"] = "discrete",
+        reward: RewardName = "shadow",
+        geometry: Geometry = "arena",
+        difficulty: Literal["easy", "medium", "hard"] = "medium",
+        scenario: ScenarioConfig | None = None,
+        solver: SolverName = "omp",
+        solver_options: dict[str, Any] | None = None,
+        sensing_matrix: SensingMatrix | str | Path | None = None,
+        backend: AcquisitionBackend | None = None,
+        background: NDArray[np.float64] | None = None,
+        motion: MotionConfig | None = None,
+        fusion: FusionConfig | None = None,
+        rewards: RewardConfig | None = None,
+        rig: Rig | None = None,
+        medium: Medium | None = None,
+        observe_image: bool = False,
+        observe_echoes: bool = False,
+        resolve_tolerance: float = 0.0375,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if action_type not in ("discrete", "continuous"):
+            raise ValueError(f"action_type must be 'discrete' or 'continuous', got {action_type!r}")
+        if reward not in ("shadow", "infogain"):
+            raise ValueError(f"reward must be 'shadow' or 'infogain', got {reward!r}")
+        if geometry not in GEOMETRIES:
+            raise ValueError(f"geometry must be one of {sorted(GEOMETRIES)}, got {geometry!r}")
+        if difficulty not in DIFFICULTIES:
+            raise ValueError(f"difficulty must be one of {sorted(DIFFICULTIES)}, got {difficulty!r}")
+        preset = GEOMETRIES[geometry]
+        self.render_mode = render_mode
+        self.action_type = action_type
+        self.reward_name = reward
+        self.world = preset.world
+        self.rig = rig or Rig.paper()
+        self.medium = medium or Medium()
+        if scenario is None:
+            scenario = preset.scenario if difficulty == "medium" else _fit(DIFFICULTIES[difficulty], preset.scenario)
+        self.scenario_config = scenario
+        self.robot = Robot(motion)
+        self.rewards = rewards or RewardConfig()
+        self.resolve_tolerance = resolve_tolerance
+        self.observe_image = observe_image
+        self.observe_echoes = observe_echoes
+
+        if isinstance(sensing_matrix, (str, Path)):
+            sensing_matrix = SensingMatrix.load(sensing_matrix)
+        self.sensing_matrix = sensing_matrix or default_sensing_matrix(preset.roi, self.rig, self.medium)
+        self.roi = self.sensing_matrix.grid
+        self.backend = backend or SimulatedBackend(Scene(), rig=self.rig, medium=self.medium)
+        if reward == "shadow" and not isinstance(self.backend, SimulatedBackend):
+            raise ValueError(
+                "reward='shadow' needs ground truth, which only the simulator has: "
+                "use reward='infogain' with a recording or the board"
+            )
+        if background is None and isinstance(self.backend, SimulatedBackend):
+            background = simulated_background(self.rig, self.medium)
+        self.sensor = SonarSensor(self.backend, self.sensing_matrix, solver, solver_options, background=background)
+        self.map = OccupancyMap(self.world, self.roi, fusion, self.scenario_config.radius)
+        x0, y0 = self.world.origin
+        self.generator = ScenarioGenerator(
+            self.scenario_config, (x0, y0, self.world.width, self.world.height), self._shadowed
+        )
+
+        self.action_space: spaces.Space[Any] = (
+            spaces.Discrete(len(Action))
+            if action_type == "discrete"
+            else spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        )
+        ny, nx = self.world.shape
+        self._as_image = min(ny, nx) >= MIN_IMAGE_SIDE
+        map_space = (
+            spaces.Box(0, 255, shape=(1, ny, nx), dtype=np.uint8)
+            if self._as_image
+            else spaces.Box(0.0, 1.0, shape=(ny * nx,), dtype=np.float32)
+        )
+        obs_spaces: dict[str, spaces.Space[Any]] = {
+            "occupancy": map_space,
+            "observed": map_space,
+            "pose": spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32),
+        }
+        if observe_image:
+            obs_spaces["image"] = spaces.Box(0.0, 1.0, shape=(self.roi.n_cells,), dtype=np.float32)
+        if observe_echoes:
+            n = self.rig.n_tx * self.rig.n_rx * self.rig.n_samples
+            obs_spaces["echoes"] = spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
+        self.observation_space = spaces.Dict(obs_spaces)
+
+        self.scene = Scene()
+        self.pose = Pose()  # believed pose (odometry)
+        self.true_pose = Pose()
+        self.last_reading: Reading | None = None
+        self.shadowed_at_start = np.zeros(0, dtype=bool)
+        self._resolved = np.zeros(0, dtype=bool)
+        self._false_positives = 0
+        self._moves = 0
+        self._blocked = False
+        self._renderer: Any = None
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        """Start an episode: draw (or take) a scene, place the bar, acquire once."""
+        super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"scene", "pose"}
+        if unknown:
+            raise ValueError(f"reset options are 'scene' and 'pose'; unknown: {sorted(unknown)}")
+        if "scene" in options:
+            scene = options["scene"]
+            if not isinstance(scene, Scene):
+                raise ValueError(f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}")
+            start = options.get("pose") or self.generator.start_pose(self.np_random)
+            scenario = Scenario(scene, start)
+        else:
+            scenario = self.generator.sample(self.np_random)
+            if "pose" in options:
+                scenario = Scenario(scenario.scene, options["pose"])
+        if not isinstance(scenario.start, Pose):
+            raise ValueError(f"options['pose'] must be a sonar_env.Pose, got {type(scenario.start).__name__}")
+        self.scene = scenario.scene
+        self.backend.scene = self.scene  # type: ignore[attr-defined]
+        self.pose = self.true_pose = scenario.start
+        self.map.reset()
+        self.shadowed_at_start = self._shadowed(self.scene, self.true_pose)
+        self._resolved = np.zeros(len(self.scene), dtype=bool)
+        self._false_positives = 0
+        self._moves = 0
+        self._blocked = False
+        self._acquire_and_fuse()
+        self._resolved, self._false_positives = self._score()
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), self._info()
+
+    def step(self, action: Any) -> tuple[dict[str, NDArray[Any]], float, bool, bool, dict[str, Any]]:
+        """Move (or not), acquire, reconstruct, fuse, and score."""
+        stop = self.action_type == "discrete" and int(action) == Action.STOP
+        before, entropy_before = self.pose, self.map.entropy() if self.reward_name == "infogain" else 0.0
+        reward = 0.0
+        if not stop:
+            target = self._target(action)
+            # The robot moves from where it truly is by the commanded step (plus odometry
+            # error); the map is built at the believed pose, as on a real robot.
+            reached = self.true_pose
+            if target != self.pose:
+                dx, dy = self.pose.to_bar([target.x, target.y])
+                dh = target.heading - self.pose.heading
+                reached = self.robot.execute(self.true_pose.compose(float(dx), float(dy), dh), self.np_random)
+            self._blocked = not self.robot.allowed(reached, self.scene, self.world)
+            if not self._blocked and target != self.pose:
+                self.true_pose, self.pose = reached, target
+                self._moves += 1
+            self._acquire_and_fuse()
+            reward -= self.rewards.step + self.rewards.motion * motion_cost(before, self.pose)
+            reward -= self.rewards.blocked * self._blocked
+        reward += self._mapping_reward(stop, entropy_before)
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), float(reward), bool(stop), False, self._info()
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """Draw the arena: the map, obstacles (shadowed ones ringed), the bar and its beam."""
+        from sonar_env.envs.rendering import MapRenderer
+
+        if self.render_mode is None:
+            gym.logger.warn('render() was called without a render_mode; pass render_mode="rgb_array" to make()')
+            return None
+        if self._renderer is None:
+            self._renderer = MapRenderer(self.world, self.roi, self.render_mode, self.metadata["render_fps"])
+        return self._renderer.draw(self)
+
+    def close(self) -> None:
+        """Close the window (if any) and the backend."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.backend.close()
+
+    # ------------------------------------------------------------------ template methods
+    def _target(self, action: Any) -> Pose:
+        if self.action_type == "discrete":
+            if not self.action_space.contains(np.int64(action)):
+                raise ValueError(f"action must be an integer in [0, {len(Action) - 1}], got {action!r}")
+            return self.robot.target(self.pose, int(action))
+        return self.robot.target_continuous(self.pose, np.asarray(action))
+
+    def _acquire_and_fuse(self) -> None:
+        self.last_reading = self.sensor.read(self.true_pose, self.np_random, believed=self.pose)
+        self.map.fuse(self.pose, self.last_reading.detected)
+
+    def _shadowed(self, scene: Scene, pose: Pose) -> NDArray[np.bool_]:
+        if len(scene) == 0:
+            return np.zeros(0, dtype=bool)
+        return np.asarray(occlusion(scene, pose, rig=self.rig, medium=self.medium).shadowed, dtype=bool)
+
+    def _score(self) -> tuple[NDArray[np.bool_], int]:
+        s = score_map(self.map.occupied_points(), self.scene.centers, self.resolve_tolerance)
+        return s.resolved, s.false_positive_cells
+
+    def _mapping_reward(self, stop: bool, entropy_before: float) -> float:
+        resolved, fps = self._score()
+        if self.reward_name == "infogain":
+            value = 0.0 if stop else infogain_reward(self.rewards, entropy_before, self.map.entropy())
+        else:
+            new, lost = resolved & ~self._resolved, self._resolved & ~resolved
+            sh = self.shadowed_at_start
+            value = shadow_reward(
+                self.rewards,
+                int(new.sum()),
+                int((new & sh).sum()),
+                int(lost.sum()),
+                int((lost & sh).sum()),
+                fps - self._false_positives,
+            )
+            if stop:
+                value -= self.rewards.unresolved_at_stop * int((~resolved).sum())
+        self._resolved, self._false_positives = resolved, fps
+        return value
+
+    def _observation(self) -> dict[str, NDArray[Any]]:
+        occ = self.map.probability
+        seen = np.minimum(self.map.views, 15)
+        if self._as_image:
+            obs: dict[str, NDArray[Any]] = {
+                "occupancy": np.rint(occ * 255.0).astype(np.uint8)[None],
+                "observed": (seen * 17).astype(np.uint8)[None],
+            }
+        else:
+            obs = {
+                "occupancy": occ.astype(np.float32).reshape(-1),
+                "observed": (seen / 15.0).astype(np.float32).reshape(-1),
+            }
+        x0, y0 = self.world.origin
+        obs["pose"] = np.clip(
+            np.array(
+                [
+                    2.0 * (self.pose.x - x0) / self.world.width - 1.0,
+                    2.0 * (self.pose.y - y0) / self.world.height - 1.0,
+                    math.cos(self.pose.heading),
+                    math.sin(self.pose.heading),
+                ],
+                dtype=np.float32,
+            ),
+            -1.0,
+            1.0,
+        )
+        reading = self.last_reading
+        if self.observe_image:
+            img = np.zeros(self.roi.n_cells, dtype=np.float32)
+            if reading is not None:
+                flat = reading.image.reshape(-1)
+                peak = float(flat.max(initial=0.0))
+                img = (flat / peak if peak > 0 else flat).astype(np.float32)
+            obs["image"] = np.clip(img, 0.0, 1.0)
+        if self.observe_echoes:
+            full_scale = float(2 ** (self.rig.adc_bits - 1))
+            raw = reading.acquisition.echoes.reshape(-1) if reading is not None else 0.0
+            obs["echoes"] = np.clip(np.asarray(raw, dtype=np.float32) / full_scale, -1.0, 1.0) * np.ones(
+                self.observation_space["echoes"].shape, dtype=np.float32
+            )
+        return obs
+
+    def _info(self) -> dict[str, Any]:
+        sh = self.shadowed_at_start
+        return {
+            "n_obstacles": len(self.scene),
+            "resolved": int(self._resolved.sum()),
+            "shadowed_at_start": int(sh.sum()),
+            "shadowed_resolved": int((self._resolved & sh).sum()),
+            "false_positives": self._false_positives,
+            "exact_map": bool(self._resolved.all() and self._false_positives == 0),
+            "moves": self._moves,
+            "blocked": self._blocked,
+            # Tuples, not arrays: obstacle counts differ between the sub-envs of a vector env.
+            "shadowed_start_mask": tuple(bool(v) for v in sh),
+            "resolved_mask": tuple(bool(v) for v in self._resolved),
+            "pose": self.pose.as_array(),
+        }
+
+
+def _fit(difficulty: ScenarioConfig, preset: ScenarioConfig) -> ScenarioConfig:
+    """A difficulty level placed in a geometry (the geometry keeps its cluster size)."""
+    return replace(difficulty, cluster_radius=preset.cluster_radius, start_jitter_xy=preset.start_jitter_xy)

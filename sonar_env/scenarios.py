@@ -1,0 +1,169 @@
+"""Seeded scene generation for episodes: where the obstacles are and where the robot starts."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sonar_env.geometry import Pose
+from sonar_env.scene import PAPER_CYLINDER_RADIUS, Scene, Wall
+
+#: ``shadowed(scene, pose) -> bool per cylinder``, the simulator's occlusion labels.
+ShadowLabeller = Callable[[Scene, Pose], NDArray[np.bool_]]
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """How episodes are drawn.
+
+    Attributes:
+        n_obstacles: Inclusive range of the obstacle count.
+        min_spacing: Minimum centre-to-centre distance between obstacles, metres.
+        cluster_radius: Obstacles lie within this distance of the cluster centre, metres;
+            it keeps them inside the bar-frame ROI from every pose that faces the cluster.
+        view_range: Distance from the start pose to the cluster centre, metres.
+        start_jitter_xy: Half-range of the start position's uniform jitter, metres.
+        start_jitter_heading: Half-range of the start heading's uniform jitter, radians.
+        mode: "occluded" guarantees at least ``min_shadowed`` obstacles shadowed from the
+            start pose; "random" places them freely.
+        min_shadowed: Shadowed obstacles required in "occluded" mode.
+        shadow_depth: Range (min, max) behind its occluder of a planted shadowed obstacle, m.
+        radius: Cylinder radius, metres.
+        walls: Put walls around the arena (echoes from walls are then simulated).
+        max_tries: Rejection-sampling attempts before giving up with an error.
+    """
+
+    n_obstacles: tuple[int, int] = (2, 4)
+    min_spacing: float = 0.05
+    cluster_radius: float = 0.09
+    view_range: float = 0.60
+    start_jitter_xy: float = 0.03
+    start_jitter_heading: float = math.radians(5.0)
+    mode: Literal["occluded", "random"] = "occluded"
+    min_shadowed: int = 1
+    shadow_depth: tuple[float, float] = (0.05, 0.10)
+    radius: float = PAPER_CYLINDER_RADIUS
+    walls: bool = False
+    max_tries: int = 200
+
+    def __post_init__(self) -> None:
+        lo, hi = self.n_obstacles
+        if not 1 <= lo <= hi:
+            raise ValueError(f"ScenarioConfig.n_obstacles must be 1 <= min <= max, got {self.n_obstacles}")
+        if self.mode not in ("occluded", "random"):
+            raise ValueError(f"ScenarioConfig.mode must be 'occluded' or 'random', got {self.mode!r}")
+        if self.mode == "occluded" and not (self.min_shadowed >= 1 and lo >= 2 * self.min_shadowed):
+            raise ValueError(
+                "'occluded' mode needs min_shadowed >= 1 and at least 2 obstacles per shadowed one "
+                f"(an occluder and what it hides), got min_shadowed={self.min_shadowed}, n_obstacles={self.n_obstacles}"
+            )
+        if not self.min_spacing >= 2 * self.radius:
+            raise ValueError("ScenarioConfig.min_spacing must be at least one diameter: cylinders cannot overlap")
+        if not 0 < self.shadow_depth[0] <= self.shadow_depth[1]:
+            raise ValueError(f"ScenarioConfig.shadow_depth must be 0 < min <= max, got {self.shadow_depth}")
+
+
+#: Named difficulty levels (obstacle count, spacing, how many shadowed).
+DIFFICULTIES: dict[str, ScenarioConfig] = {
+    "easy": ScenarioConfig(n_obstacles=(2, 2), min_shadowed=1, shadow_depth=(0.06, 0.10)),
+    "medium": ScenarioConfig(n_obstacles=(2, 4), min_shadowed=1),
+    "hard": ScenarioConfig(n_obstacles=(4, 5), min_spacing=0.04, min_shadowed=2, shadow_depth=(0.04, 0.09)),
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One episode's world: the scene and the start pose."""
+
+    scene: Scene
+    start: Pose
+
+
+class ScenarioGenerator:
+    """Draws scenarios from a seeded generator; the same generator state gives the same scene."""
+
+    def __init__(
+        self,
+        config: ScenarioConfig,
+        arena: tuple[float, float, float, float],
+        shadowed: ShadowLabeller,
+    ) -> None:
+        """Create a generator.
+
+        Args:
+            config: What to draw.
+            arena: (x0, y0, width, height) of the arena, metres.
+            shadowed: The simulator's occlusion labeller, used to guarantee occlusion.
+        """
+        self.config = config
+        self.arena = arena
+        self.shadowed = shadowed
+
+    def start_pose(self, rng: np.random.Generator) -> Pose:
+        """A start pose near the middle of the arena's -x edge, facing +x."""
+        x0, y0, _, h = self.arena
+        c = self.config
+        jx, jy, jh = rng.uniform(-1.0, 1.0, 3)
+        return Pose(x0 + 0.05 + c.start_jitter_xy * jx, y0 + h / 2 + c.start_jitter_xy * jy, c.start_jitter_heading * jh)
+
+    def sample(self, rng: np.random.Generator) -> Scenario:
+        """Draw one scenario.
+
+        Raises:
+            RuntimeError: If no scene meets the constraints in ``max_tries`` attempts.
+        """
+        c = self.config
+        for _ in range(c.max_tries):
+            start = self.start_pose(rng)
+            centre = np.array(start.to_world([c.view_range, 0.0]))
+            n = int(rng.integers(c.n_obstacles[0], c.n_obstacles[1] + 1))
+            pts = self._place(rng, start, centre, n)
+            if pts is None:
+                continue
+            scene = Scene([(x, y, c.radius) for x, y in pts], walls=self._walls())
+            if c.mode == "random" or int(np.sum(self.shadowed(scene, start))) >= c.min_shadowed:
+                return Scenario(scene, start)
+        raise RuntimeError(
+            f"could not draw a scene meeting {c} in {c.max_tries} tries: loosen min_spacing, "
+            "cluster_radius or min_shadowed"
+        )
+
+    def _place(
+        self, rng: np.random.Generator, start: Pose, centre: NDArray[np.float64], n: int
+    ) -> list[tuple[float, float]] | None:
+        c = self.config
+        pts: list[NDArray[np.float64]] = []
+        if c.mode == "occluded":
+            # Plant occluder/shadowed pairs on the line of sight from the bar's centre.
+            for _ in range(min(c.min_shadowed, n // 2)):
+                front = centre + rng.uniform(-0.5, 0.5, 2) * c.cluster_radius
+                ray = front - np.array([start.x, start.y])
+                ray /= np.linalg.norm(ray)
+                back = front + ray * rng.uniform(*c.shadow_depth)
+                pts += [front, back]
+        while len(pts) < n:
+            pts.append(centre + _uniform_disc(rng) * c.cluster_radius)
+        arr = np.array(pts)
+        if np.any(np.linalg.norm(arr - centre, axis=1) > c.cluster_radius + 1e-9):
+            return None
+        d = np.linalg.norm(arr[:, None] - arr[None, :], axis=-1) + np.eye(len(arr)) * 1e9
+        if d.min() < c.min_spacing:
+            return None
+        return [(float(x), float(y)) for x, y in arr]
+
+    def _walls(self) -> list[Wall]:
+        if not self.config.walls:
+            return []
+        x0, y0, w, h = self.arena
+        corners = [(x0, y0), (x0 + w, y0), (x0 + w, y0 + h), (x0, y0 + h)]
+        return [Wall(corners[i], corners[(i + 1) % 4]) for i in range(4)]
+
+
+def _uniform_disc(rng: np.random.Generator) -> NDArray[np.float64]:
+    r, t = math.sqrt(rng.random()), 2 * math.pi * rng.random()
+    return np.array([r * math.cos(t), r * math.sin(t)])

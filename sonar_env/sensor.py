@@ -1,0 +1,146 @@
+"""The sonar sensor as a component: acquire at a pose, reconstruct on the bar-frame grid.
+
+This is the low-level API for someone else's simulation loop (no Gymnasium needed)::
+
+    sensor = SonarSensor(SimulatedBackend(scene), sensing_matrix)
+    reading = sensor.read(pose, rng)          # acquire + reconstruct
+    world_map.fuse(reading.pose, reading.detected)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+import recon
+from recon import SensingMatrix
+from sonar_env.backends.base import Acquisition, AcquisitionBackend
+from sonar_env.geometry import Pose
+
+SolverName = Literal["omp", "ols", "pinv", "tikhonov", "fista"]
+#: Solvers whose support is their detection; the others' images are thresholded.
+SPARSE_SOLVERS = frozenset({"omp", "ols"})
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One reconstruction in the bar's frame.
+
+    Attributes:
+        pose: The pose the bar was believed to be at.
+        image: Reconstructed magnitude per ROI cell, shape (rows, cols).
+        detected: Detection per ROI cell (flat, length rows * cols).
+        reconstruction: The solver's full output.
+        acquisition: The capture it came from.
+    """
+
+    pose: Pose
+    image: NDArray[np.float64]
+    detected: NDArray[np.bool_]
+    reconstruction: recon.Reconstruction
+    acquisition: Acquisition = field(repr=False)
+
+
+class SonarSensor:
+    """A backend plus a sensing matrix plus a solver.
+
+    Args:
+        backend: Where captures come from (simulator, recording, board).
+        sensing_matrix: H for the bar-frame ROI, in the representation the solver works in
+            (raw captures are transformed to match with ``sensing_matrix.transform``).
+        solver: Which recon solver reconstructs.
+        solver_options: Keyword arguments of the solver (``max_atoms``, ``novelty``, ``lam``).
+        threshold: For image solvers (PINV, TIKH, FISTA), detections are pixels at or above
+            this fraction of the image's maximum.
+        background: The empty-scene capture (n_tx, n_rx, n_samples) subtracted from every
+            capture before reconstruction: the one measured with H at calibration.
+        range_gate: Keep only the samples where some column of H has energy (above
+            ``gate_level`` of H's peak): the round-trip window of the ROI. Echoes from
+            outside the ROI then leave no unexplained residual that would make OMP admit
+            spurious atoms, and the solver works on a fraction of the rows.
+        gate_level: Relative amplitude that counts as energy for the range gate.
+    """
+
+    def __init__(
+        self,
+        backend: AcquisitionBackend,
+        sensing_matrix: SensingMatrix,
+        solver: SolverName = "omp",
+        solver_options: dict[str, Any] | None = None,
+        threshold: float = 0.7,
+        background: NDArray[np.float64] | None = None,
+        range_gate: bool = True,
+        gate_level: float = 1e-3,
+    ) -> None:
+        if solver not in ("omp", "ols", "pinv", "tikhonov", "fista"):
+            raise ValueError(f"solver must be one of omp, ols, pinv, tikhonov, fista; got {solver!r}")
+        if not 0 < threshold <= 1:
+            raise ValueError(f"threshold is a fraction of the maximum pixel in (0, 1], got {threshold}")
+        self.backend = backend
+        self.sensing_matrix = sensing_matrix
+        self.solver = solver
+        self.threshold = threshold
+        shape = (sensing_matrix.n_tx, sensing_matrix.n_rx, sensing_matrix.n_samples)
+        if background is not None and np.shape(background) != shape:
+            raise ValueError(f"background must have the capture's shape {shape}, got {np.shape(background)}")
+        self.background = None if background is None else np.asarray(background, dtype=float).reshape(-1)
+        self.gate: NDArray[np.bool_] | None = None
+        H: SensingMatrix | NDArray[Any] = sensing_matrix
+        if range_gate:
+            peak = np.abs(sensing_matrix.H).max(axis=1)
+            self.gate = peak > gate_level * peak.max()
+            H = np.ascontiguousarray(sensing_matrix.H[self.gate])
+        self._solve = make_solver(H, solver, solver_options or {})
+
+    def acquire(self, pose: Pose, rng: np.random.Generator | None = None) -> Acquisition:
+        """One capture at ``pose``."""
+        return self.backend.acquire(pose, rng)
+
+    def reconstruct(self, acquisition: Acquisition, pose: Pose | None = None) -> Reading:
+        """Reconstruct a capture on the ROI grid.
+
+        Args:
+            acquisition: The capture.
+            pose: The believed pose to tag the reading with (defaults to the capture's).
+        """
+        raw = acquisition.echoes.reshape(-1)
+        if self.background is not None:
+            raw = raw - self.background
+        g = self.sensing_matrix.transform(raw)
+        rec = self._solve(g if self.gate is None else g[self.gate])
+        image = np.asarray(rec.image, dtype=float).reshape(self.sensing_matrix.grid.shape)
+        detected = self.detections(rec, image)
+        tag = pose if pose is not None else acquisition.pose
+        if tag is None:
+            raise ValueError("the capture carries no pose: pass pose= to reconstruct()")
+        return Reading(tag, image, detected, rec, acquisition)
+
+    def read(self, pose: Pose, rng: np.random.Generator | None = None, believed: Pose | None = None) -> Reading:
+        """Acquire at the true ``pose`` and reconstruct, tagging with the ``believed`` pose."""
+        return self.reconstruct(self.acquire(pose, rng), believed or pose)
+
+    def detections(self, rec: recon.Reconstruction, image: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Detection mask per ROI cell: the support for OMP/OLS, a threshold otherwise."""
+        flat = image.reshape(-1)
+        if self.solver in SPARSE_SOLVERS:
+            mask = np.zeros(flat.shape, dtype=bool)
+            mask[np.asarray(rec.support, dtype=int)] = True
+            return mask
+        peak = float(flat.max(initial=0.0))
+        return flat >= self.threshold * peak if peak > 0 else np.zeros(flat.shape, dtype=bool)
+
+
+def make_solver(
+    H: SensingMatrix | NDArray[Any], solver: SolverName, options: dict[str, Any]
+) -> Callable[[NDArray[Any]], recon.Reconstruction]:
+    """A one-argument solve function with H's factorisations precomputed (or cached)."""
+    if solver == "omp":
+        return recon.OMPSolver(H, **options).solve
+    if solver == "ols":
+        return recon.OLSSolver(H, **options).solve
+    fn = {"pinv": recon.pinv, "tikhonov": recon.tikhonov, "fista": recon.fista}[solver]
+    return lambda g: fn(H, g, **options)
