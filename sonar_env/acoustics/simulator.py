@@ -135,8 +135,7 @@ class EchoSimulator:
         if rng is not None and self.rig.noise_lsb > 0:
             x += gaussian_noise(rng, x.shape, self.rig.noise_lsb)
         np.rint(x, out=x)
-        np.maximum(x, self._lo, out=x)
-        np.minimum(x, self._hi, out=x)
+        np.clip(x, self._lo, self._hi, out=x)
         return x
 
     def expected(self, scene: Scene, pose: Pose) -> NDArray[np.float64]:
@@ -246,8 +245,8 @@ class EchoSimulator:
             d1 = np.where(between, d1, 1.0)
             d2 = np.where(between, d2, 1.0)
             scale = np.sqrt((d1 + d2) / (d1 * d2) * (2.0 / self.wavelength))
-            v = np.stack([h - radii, h + radii]) * scale
-            v[:, ~between] = 50.0  # far off the leg: transmission 1
+            # Poles not between the leg's ends get v far off the leg: transmission 1.
+            v = np.where(between, np.stack([h - radii, h + radii]) * scale, 200.0)
             t = strip_transmission(v[0], v[1]).prod(axis=-1)
         else:
             t = np.ones(dist.shape)
