@@ -84,7 +84,7 @@ def write_figures(report: dict[str, Any], extras: dict[str, Any], folder: Path) 
         b = EXAMPLES[s]
         cells = exp.sets[s][b]
         for after, num in ((False, fig_before), (True, fig_after)):
-            fig, axes = plt.subplots(2, 3, figsize=(9, 6.3))
+            fig, axes = plt.subplots(2, 3, figsize=(9, 6.8), layout="constrained")
             for ax, alg in zip(axes.ravel(), ALGORITHMS, strict=True):
                 image, det = scored["examples"][s][alg]
                 img = (
@@ -102,8 +102,36 @@ def write_figures(report: dict[str, Any], extras: dict[str, Any], folder: Path) 
                 ax.set_ylabel("row (range; 0 nearest)")
             kind = "after thresholding" if after else "normalised |f|"
             fig.suptitle(f"Fig. {num}: {_TITLES[s]}, {kind} (red: true poles)")
-            fig.tight_layout()
             save(fig, f"fig{num:02d}_{s}_{'thresholded' if after else 'reconstruction'}.png")
+
+    # Fig. 16: a same-axis shadow seen by OMP-C, and the same scene from the second pose.
+    cases = report["second_pose"].get("cases", [])
+    if cases:
+        case = cases[0]
+        fig, axes = plt.subplots(1, 2, figsize=(8, 4), layout="constrained")
+        m = next(
+            m
+            for m in report["misses"]
+            if m["algorithm"] == "OMP-C" and m["obstacles"] == case["obstacles"]
+        )
+        _, det = scored["examples"][m["set"]]["OMP-C"]
+        found2 = np.zeros(exp.grid.shape)
+        for r, cc in case["found"]:
+            found2[r, cc] = 1.0
+        views = (
+            (det[..., m["config"]].astype(float), "first pose: shadowed"),
+            (found2, "second pose (orbit), in world cells"),
+        )
+        for ax, (img, title) in zip(axes, views, strict=True):
+            ax.imshow(img, cmap="gray_r", vmin=0, vmax=1)
+            for r, cc in case["obstacles"]:
+                colour = "tab:orange" if [r, cc] in case["missed"] else "tab:red"
+                ax.add_patch(plt.Circle((cc, r), 0.42, fill=False, color=colour, lw=2))
+            ax.set_title(title)
+            ax.set_xlabel("column (lateral)")
+            ax.set_ylabel("row (range; 0 nearest)")
+        fig.suptitle("Fig. 16: OMP-C misses the pole behind (orange); a second look finds it")
+        save(fig, "fig16_shadow_second_pose.png")
 
     # Figs. 13-15: exact reconstruction scores.
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))

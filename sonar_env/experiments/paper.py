@@ -447,11 +447,16 @@ def _plateau_threshold(images: list[NDArray], truths: list[NDArray[np.bool_]]) -
     return float(0.5 * (best.min() + best.max()))
 
 
-def _clearance_note(exp: PaperExperiment, shift: float) -> float:
-    """Lateral clearance (m) at the near pole of the (1,2)-(2,2) pair after a sideways move."""
-    near, far = exp.grid.centers[1 * exp.grid.cols + 2], exp.grid.centers[2 * exp.grid.cols + 2]
+def _clearance_note(exp: PaperExperiment, shift: float, near_row: int) -> float:
+    """Sideways clearance (m) gained at a near pole on the axis, far pole at the centre.
+
+    Moving the bar by ``shift`` turns the leg about the far pole: at the near pole, d1 from
+    the bar and d2 before the far one, it moves by shift * d2 / (d1 + d2).
+    """
+    near = exp.grid.centers[near_row * exp.grid.cols + 2]
+    far = exp.grid.centers[2 * exp.grid.cols + 2]
     d1, d2 = near[0], far[0] - near[0]
-    return shift * d2 / (d1 + d2)
+    return float(shift * d2 / (d1 + d2))
 
 
 def run_experiment(
@@ -482,16 +487,19 @@ def run_experiment(
     pose2 = exp.orbit_pose(exp.setup.orbit_deg)
     second = exp.second_look(test, scored["misses"], pose2, None, test_rng)
     second["pose"] = {"x": pose2.x, "y": pose2.y, "heading_deg": math.degrees(pose2.heading)}
+    c1, c2 = _clearance_note(exp, 0.05, 1), _clearance_note(exp, 0.10, 1)
+    w1, w2 = _clearance_note(exp, 0.05, 0), _clearance_note(exp, 0.10, 0)
+    second["H"] = "the calibrated bar-frame H (the ROI maps onto itself)"
     second["why"] = (
         f"The bar orbits the ROI centre by {exp.setup.orbit_deg:g} deg at the same 60 cm range, "
-        "facing it. Same-axis poles 2.5-5 cm apart then stand side by side, 2.5-5 cm apart at "
-        "equal range, where each leg's clearance is >= one pole diameter; a 90-degree orbit maps "
-        "the 5 x 5 grid onto itself, so the calibrated bar-frame H is reused and each detection "
-        "maps back to a world cell exactly. A sideways move of s shifts the leg past the near pole "
-        f"by only s d2/(d1+d2): {100 * _clearance_note(exp, 0.05):.2f} cm for s = 5 cm and "
-        f"{100 * _clearance_note(exp, 0.10):.2f} cm for s = 10 cm (1,2)-(2,2), against a 1.25 cm "
-        "pole radius and a ~1.3 cm Fresnel half-width: it leaves the shadow in place "
-        "(see alternatives, measured with model H for the moved views)."
+        "facing it. Poles that were on one axis 2.5-5 cm apart then stand side by side at equal "
+        "range, off each other's legs; a 90-degree orbit maps the 5 x 5 grid onto itself, so the "
+        "calibrated bar-frame H is reused and each detection maps back to a world cell exactly. "
+        "A sideways move of s turns a leg about the far pole and moves it past the near pole by "
+        f"only s d2/(d1+d2): {100 * c1:.2f} / {100 * c2:.2f} cm for s = 5 / 10 cm with the near "
+        f"pole 2.5 cm ahead, {100 * w1:.2f} / {100 * w2:.2f} cm with it 5 cm ahead, against a "
+        "1.25 cm radius and a 1.3-1.8 cm Fresnel half-width: the shadow stays (alternatives, "
+        "read with model H for each moved view)."
     )
     if alternatives:
         alts = []
