@@ -126,11 +126,16 @@ def bench_grid(
 
     with _one_blas_thread():
         out["single_baseband"] = per_second(lambda: base.solve(nxt()), 1, repeats, min_time)
-    out["batched_baseband"] = per_second(
-        lambda: base.solve(to_baseband(batch, N_SAMPLES, SAMPLE_RATE, CARRIER, DECIMATION).T),
-        BATCH,
-        repeats,
-        min_time,
+
+    def batched() -> object:
+        return base.solve(to_baseband(batch, N_SAMPLES, SAMPLE_RATE, CARRIER, DECIMATION).T)
+
+    out["batched_baseband_blas_default"] = per_second(batched, BATCH, repeats, min_time)
+    with _one_blas_thread():
+        out["batched_baseband_blas1"] = per_second(batched, BATCH, repeats, min_time)
+    # The thread count is a deployment choice: report both, headline the better one.
+    out["batched_baseband"] = max(
+        out["batched_baseband_blas_default"], out["batched_baseband_blas1"]
     )
     with _one_blas_thread():
         out["single_fullrate"] = per_second(lambda: full.solve(nxt()), 1, repeats, min_time)
@@ -217,7 +222,9 @@ DESCRIPTIONS = {
     "representation as the headline: isolates the algorithmic speed-up)",
     "*_large": "the same on a 20 x 20 ROI (n = 400)",
     "threads": "single-signal measurements (ours and the textbook's) run with BLAS limited "
-    "to 1 thread (threadpoolctl); batched ones with the default thread pools listed below",
+    "to 1 thread (threadpoolctl); batched ones with the default thread pools listed below, "
+    "except *_blas1 (1 thread); the headline batched key is the better of the two, because "
+    "a threaded OpenBLAS collapses (10-40x) when a neighbour steals a core of a 2-core VM",
     "speedup_vs_textbook": "headline single / textbook baseline (full rate, the paper's pipeline)",
     "speedup_vs_textbook_same_representation": "headline single / textbook on baseband",
     "baseband_support_agreement": "fraction of 200 sparse signals whose OMP-C support is identical "
@@ -251,6 +258,10 @@ def run_benchmark(repeats: int = 5, min_time: float = 0.5) -> dict[str, Any]:
         report[f"omp_c_batched_per_s{suffix}"] = r["batched_baseband"]
         report[f"omp_c_single_per_s_baseband{suffix}"] = r["single_baseband"]
         report[f"omp_c_batched_per_s_baseband{suffix}"] = r["batched_baseband"]
+        report[f"omp_c_batched_per_s_baseband_blas1{suffix}"] = r["batched_baseband_blas1"]
+        report[f"omp_c_batched_per_s_baseband_blas_default{suffix}"] = r[
+            "batched_baseband_blas_default"
+        ]
         report[f"omp_c_single_per_s_fullrate{suffix}"] = r["single_fullrate"]
         report[f"omp_c_batched_per_s_fullrate{suffix}"] = r["batched_fullrate"]
         report[f"textbook_omp_c_single_per_s{suffix}"] = r["textbook_fullrate"]
