@@ -111,6 +111,7 @@ class EchoSimulator:
         self._tap_index = np.arange(self.taps)
         self._eye = np.eye(self.n, dtype=bool)
         self.background = self._crosstalk()
+        self._channel_cache: dict[int, NDArray[np.int64]] = {}
         self._last_scene: tuple[Scene, NDArray[np.float64], NDArray[np.float64]] | None = None
         self._lo = -float(r.full_scale)
         self._hi = float(r.full_scale - 1)
@@ -234,20 +235,22 @@ class EchoSimulator:
         directivity *= 2.0
         directivity /= x
         directivity *= (ux > 0.0) & (dist > radii)
-        # Leg t -> reflection point of k, and every pole m as a strip across it.
+        # Leg t -> reflection point of k, and every pole m as a strip across it; only the
+        # (t, k, m) with m between the leg's ends need the Fresnel integrals.
         uxk, uyk = ux[:, :, None], uy[:, :, None]
         dxm, dym = dx[:, None, :], dy[:, None, :]
-        d1 = uxk * dxm + uyk * dym  # (n, k, m): along the leg
-        h = uxk * dym - uyk * dxm  # signed clearance of m's centre
+        d1 = uxk * dxm + uyk * dym  # (n, k, m): distance along the leg
         d2 = (dist - radii)[:, :, None] - d1
-        between = (d1 > 0.0) & (d2 > 0.0) & self._not_self(len(radii))
-        if between.any():
-            d1 = np.where(between, d1, 1.0)
-            d2 = np.where(between, d2, 1.0)
-            scale = np.sqrt((d1 + d2) / (d1 * d2) * (2.0 / self.wavelength))
-            # Poles not between the leg's ends get v far off the leg: transmission 1.
-            v = np.where(between, np.stack([h - radii, h + radii]) * scale, 200.0)
-            t = strip_transmission(v[0], v[1]).prod(axis=-1)
+        idx = np.flatnonzero((d1 > 0.0) & (d2 > 0.0) & self._not_self(len(radii)))
+        if idx.size:
+            d1b = d1.ravel()[idx]
+            d2b = d2.ravel()[idx]
+            hb = (uxk * dym - uyk * dxm).ravel()[idx]  # signed clearance of m's centre
+            ab = radii[idx % len(radii)]
+            scale = np.sqrt((d1b + d2b) / (d1b * d2b) * (2.0 / self.wavelength))
+            strip = np.ones(d1.size)
+            strip[idx] = strip_transmission((hb - ab) * scale, (hb + ab) * scale)
+            t = strip.reshape(d1.shape).prod(axis=-1)
         else:
             t = np.ones(dist.shape)
         if walls[0].shape[0]:
@@ -280,9 +283,15 @@ class EchoSimulator:
         dt = geo["directivity"] * geo["transmission"]
         amp *= dt[:, None, :] * dt[None, :, :]
         amp *= self.channel_amp[:, :, None]
-        k = len(radii)
-        ch = np.repeat(np.arange(self.n * self.n), k)
-        return ch, amp.ravel(), total.ravel() / self.c
+        return self._channels(len(radii)), amp.ravel(), total.ravel() / self.c
+
+    def _channels(self, per_channel: int) -> NDArray[np.int64]:
+        """Channel index of each path when every channel has ``per_channel`` paths."""
+        ch = self._channel_cache.get(per_channel)
+        if ch is None:
+            ch = np.repeat(np.arange(self.n * self.n), per_channel)
+            self._channel_cache[per_channel] = ch
+        return ch
 
     def _second_order_paths(
         self,
