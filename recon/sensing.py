@@ -137,6 +137,19 @@ class SensingMatrix:
         object.__setattr__(self, "H", H)
         object.__setattr__(self, "temperature_c", float(self.temperature_c))
         object.__setattr__(self, "sample_rate", float(self.sample_rate))
+        if self.carrier_hz is not None:
+            object.__setattr__(self, "carrier_hz", float(self.carrier_hz))
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Vector envs pickle their factories: ship H, not the (rebuildable) factorisations.
+        state = dict(self.__dict__)
+        state["_cache"] = {}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+        self.H.setflags(write=False)  # unpickled arrays come back writeable
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -263,3 +263,16 @@ def test_solvers_transform_raw_measurements_themselves(paper_h, model):
         b = solver(sm, g_model, **kw)
         np.testing.assert_allclose(a.coef, b.coef, atol=1e-10)
         assert a.image.shape == (5, 5)
+
+
+def test_sensing_matrix_pickles_without_its_cache():
+    import pickle
+
+    s = _small(np.random.default_rng(9)).baseband(8)
+    recon.omp(s, s.H[:, 1], max_atoms=3)
+    assert s._cache
+    t = pickle.loads(pickle.dumps(s))
+    assert t._cache == {} and not t.H.flags.writeable
+    np.testing.assert_array_equal(t.H, s.H)
+    a, b = recon.omp(t, s.H[:, 1], max_atoms=3), recon.omp(s, s.H[:, 1], max_atoms=3)
+    np.testing.assert_allclose(a.coef, b.coef)
