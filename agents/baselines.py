@@ -72,6 +72,11 @@ def _maps(env: SonarMappingEnv, obs: dict[str, NDArray[Any]]) -> tuple[NDArray[n
     return occ, seen
 
 
+def _occupied(env: SonarMappingEnv, occ: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Cells the map calls occupied (the fusion's log-odds threshold, as a probability)."""
+    return occ > 1.0 / (1.0 + np.exp(-env.map.config.occupied))
+
+
 def hidden_cells(env: SonarMappingEnv, obs: dict[str, NDArray[Any]], depth: float = 0.12) -> NDArray[np.float64]:
     """World centres of never-observed cells within ``depth`` behind a detected obstacle.
 
@@ -80,7 +85,7 @@ def hidden_cells(env: SonarMappingEnv, obs: dict[str, NDArray[Any]], depth: floa
     """
     occ, seen = _maps(env, obs)
     centres = env.world.centers
-    det = centres[occ > 0.5]
+    det = centres[_occupied(env, occ)]
     unknown = centres[~seen]
     if len(det) == 0 or len(unknown) == 0:
         return np.zeros((0, 2))
@@ -129,7 +134,7 @@ class NextBestViewPolicy(Policy):
         centres = env.world.centers.reshape(-1, 2)
         p = np.clip(occ.reshape(-1), 1e-6, 1 - 1e-6)
         entropy = -(p * np.log2(p) + (1 - p) * np.log2(1 - p))
-        det = centres[p > 0.5]
+        det = centres[_occupied(env, p)]
         if len(det) == 0:
             return Action.ACQUIRE if self.t == 1 else Action.STOP
         near = (np.linalg.norm(centres[:, None] - det[None], axis=-1) <= self.near).any(axis=1)

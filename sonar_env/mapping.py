@@ -83,8 +83,8 @@ class FusionConfig:
         occupied: Log-odds above which a cell counts as occupied.
     """
 
-    hit: float = 2.0
-    miss: float = -0.4
+    hit: float = 1.0
+    miss: float = -0.5
     clamp: float = 6.0
     shadow_margin: float = 0.03
     occupied: float = 0.5
@@ -120,6 +120,7 @@ class OccupancyMap:
         self.log_odds = np.zeros(world.shape)
         self.views = np.zeros(world.shape, dtype=np.int32)
         self.hits = np.zeros(world.shape, dtype=np.int32)
+        self._mark = np.zeros(self._centers.shape[0], dtype=bool)  # scratch: hit cells of a reading
 
     def reset(self) -> None:
         """Forget everything: every cell back to unknown (log-odds 0)."""
@@ -147,8 +148,7 @@ class OccupancyMap:
         if i0 >= i1 or j0 >= j1:
             empty = np.zeros(0, dtype=np.int64)
             return empty, empty, np.zeros((0, 2))
-        jj, ii = np.mgrid[j0:j1, i0:i1]
-        flat = (jj * nx + ii).reshape(-1)
+        flat = (np.arange(j0, j1)[:, None] * nx + np.arange(i0, i1)[None, :]).reshape(-1)
         bar = pose.to_bar(self._centers[flat])
         r = np.floor((bar[:, 0] - cx) / roi.pitch + roi.rows / 2.0).astype(np.int64)
         c = np.floor((bar[:, 1] - cy) / roi.pitch + roi.cols / 2.0).astype(np.int64)
@@ -157,6 +157,10 @@ class OccupancyMap:
 
     def fuse(self, pose: Pose, detected: NDArray[np.bool_]) -> NDArray[np.int64]:
         """Fuse one reading.
+
+        The world cells holding a detection's centre are hits; the other world cells in the
+        ROI footprint are free unless a detection hides them. The ROI may be finer than the
+        world grid (a finer H suffers less from off-grid obstacles).
 
         Args:
             pose: The bar pose the reading was taken at (the believed pose).
@@ -171,18 +175,34 @@ class OccupancyMap:
             raise ValueError(
                 f"detected must have one entry per ROI cell ({self.roi.n_cells}), got {detected.shape}"
             )
-        cells, roi_index, bar = self.footprint(pose)
-        hit = detected[roi_index]
-        free = ~hit & ~self.in_shadow(bar, self.roi.centers[detected])
+        cells, _, bar = self.footprint(pose)
+        det_bar = self.roi.centers[detected]
+        free = ~self.in_shadow(bar, det_bar)
         lo = self.log_odds.reshape(-1)
+        views = self.views.reshape(-1)
         cfg = self.config
-        lo[cells[hit]] += cfg.hit
-        lo[cells[free]] += cfg.miss
+        hit_cells = np.zeros(0, dtype=np.int64)
+        if len(det_bar):
+            hit_cells = self.cells_of(pose.to_world(det_bar))
+            self._mark[hit_cells] = True
+            free &= ~self._mark[cells]
+            self._mark[hit_cells] = False
+            lo[hit_cells] += cfg.hit
+            views[hit_cells] += 1
+            self.hits.reshape(-1)[hit_cells] += 1
+        free_cells = cells[free]
+        lo[free_cells] += cfg.miss
+        views[free_cells] += 1
         np.clip(lo, -cfg.clamp, cfg.clamp, out=lo)
-        updated = cells[hit | free]
-        self.views.reshape(-1)[updated] += 1
-        self.hits.reshape(-1)[cells[hit]] += 1
-        return updated
+        return np.concatenate([hit_cells, free_cells])
+
+    def cells_of(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Flat indices of the distinct world cells holding ``points`` (outside ones dropped)."""
+        ny, nx = self.world.shape
+        ij = np.floor((np.asarray(points, dtype=float).reshape(-1, 2) - self.world.origin) / self.world.resolution)
+        ij = ij.astype(np.int64)
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
+        return np.unique(ij[ok, 1] * nx + ij[ok, 0])
 
     def in_shadow(self, points: NDArray[np.float64], detections: NDArray[np.float64]) -> NDArray[np.bool_]:
         """True for bar-frame points behind any detection, as seen from the bar centre."""
