@@ -117,7 +117,9 @@ class GreedySolver:
         novelty: float = 0.1,
         criterion: Criterion = "omp",
     ) -> None:
-        self.source = H
+        # Only a SensingMatrix is kept (for transform): a plain array must stay collectable,
+        # or its cache entry (which holds this solver) would keep it alive forever.
+        self._sensing = H if isinstance(H, SensingMatrix) else None
         matrix, grid, cache = unwrap(H)
         self.m, self.n = matrix.shape
         self.max_atoms = check_max_atoms(max_atoms, self.n)
@@ -129,7 +131,7 @@ class GreedySolver:
         self.model = gram_model(cache, matrix)
         # Raw length of a transformed SensingMatrix (0 otherwise): see recon._matrix.measurement.
         self._raw_length = (
-            H.raw_length if isinstance(H, SensingMatrix) and H.representation != "raw" else 0
+            H.raw_length if self._sensing is not None and H.representation != "raw" else 0  # type: ignore[union-attr]
         )
 
     def solve(self, g: NDArray) -> Reconstruction:
@@ -142,8 +144,9 @@ class GreedySolver:
             ValueError: If ``g`` has the wrong shape or holds NaN or inf.
         """
         a = g if isinstance(g, np.ndarray) else np.asarray(g)
-        if self._raw_length and a.dtype.kind != "c" and a.shape[0] == self._raw_length:
-            a = self.source.transform(a)  # type: ignore[union-attr]
+        if self._sensing is not None and self._raw_length and a.ndim in (1, 2):
+            if a.dtype.kind != "c" and a.shape[0] == self._raw_length:
+                a = self._sensing.transform(a)
         if a.ndim not in (1, 2) or a.shape[0] != self.m or (a.ndim == 2 and a.shape[1] == 0):
             raise ValueError(
                 f"g must have shape ({self.m},) or ({self.m}, B) to match H, got {a.shape}"
@@ -154,7 +157,8 @@ class GreedySolver:
             gg = float(np.vdot(a, a).real)
             if not np.isfinite(gg):  # NaN or inf anywhere in g makes its norm non-finite
                 raise ValueError(
-                    "g holds NaN or inf; every sample of the measurement must be finite"
+                    "g holds NaN or inf (or values whose squares overflow); every sample of "
+                    "the measurement must be finite"
                 )
             coef, support, hist = self._solve_one(self.model.Hc @ a, gg)
             return make_reconstruction(coef[:, None], True, self.grid, [hist], [support])
@@ -311,7 +315,6 @@ def cached_solver(
     _, _, cache = unwrap(H)
     key = f"greedy:{criterion}:{max_atoms}:{novelty!r}"
     solver = cache.get(key)
-    if solver is None or solver.source is not H:
-        solver = GreedySolver(H, max_atoms, novelty, criterion)
-        cache[key] = solver
+    if solver is None:  # the cache belongs to this very H, so a hit is this H's solver
+        solver = cache[key] = GreedySolver(H, max_atoms, novelty, criterion)
     return solver

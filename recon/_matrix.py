@@ -43,11 +43,17 @@ def unwrap(H: SensingMatrix | NDArray) -> tuple[NDArray, RoiGrid | None, dict[st
     if not cacheable or a is not H:  # a converted copy cannot be recognised later
         return a, None, {}
     if len(_ARRAY_CACHES) >= _MAX_ARRAYS:
-        dead = [k for k, v in _ARRAY_CACHES.items() if v[0]() is None]
-        for k in dead or list(_ARRAY_CACHES)[:1]:
-            del _ARRAY_CACHES[k]
+        del _ARRAY_CACHES[next(iter(_ARRAY_CACHES))]  # the oldest entry
     cache: dict[str, Any] = {}
-    _ARRAY_CACHES[id(a)] = (weakref.ref(a), _fingerprint(a), cache)
+    key = id(a)
+
+    def forget(ref: weakref.ref[Any]) -> None:
+        # Free the factorisations with the array; the id may already serve a new array.
+        entry = _ARRAY_CACHES.get(key)
+        if entry is not None and entry[0] is ref:
+            del _ARRAY_CACHES[key]
+
+    _ARRAY_CACHES[key] = (weakref.ref(a, forget), _fingerprint(a), cache)
     return a, None, cache
 
 

@@ -239,3 +239,25 @@ def test_bad_matrices_raise():
         recon.omp(H[:, 0], g)
     with pytest.raises(ValueError, match="H is empty"):
         recon.omp(np.zeros((5, 0)), g[:5])
+
+
+def test_cache_does_not_keep_plain_arrays_alive():
+    import gc
+    import weakref
+
+    H = np.random.default_rng(19).standard_normal((50, 10))
+    recon.omp(H, H[:, 1], max_atoms=2)
+    recon.tikhonov(H, H[:, 1], lam=1.0)
+    ref = weakref.ref(H)
+    del H
+    gc.collect()
+    assert ref() is None
+
+
+def test_scalar_and_odd_signals_raise_value_error():
+    rng = np.random.default_rng(20)
+    H, _, _ = _problem(rng)
+    with pytest.raises(ValueError, match="g must have shape"):
+        recon.omp(H, np.float64(1.0))
+    with pytest.raises(ValueError, match="g must have shape"):
+        recon.omp(H, np.zeros((H.shape[0], 0)))
