@@ -229,3 +229,24 @@ def test_fast_enough():
         sim.acquire(scene, Pose(), rng)
     # Loose bound for a busy CI core; `sonar-env bench sim` measures the real number.
     assert (time.perf_counter() - t0) / 200 < 2e-3
+
+
+def test_pole_in_front_of_a_wall_shadows_its_echo():
+    rig = mono_rig()
+    sim = EchoSimulator(rig, walls=True)
+    wall = [((0.8, -1.0), (0.8, 1.0))]
+    _, clear, _ = sim.paths(Scene(walls=wall), Pose())
+    _, amp, _ = sim.paths(Scene([(0.4, 0.0)], walls=wall), Pose())
+    assert amp[-1] < 0.5 * clear[-1]  # the wall path is last; the pole halves it or more
+
+
+def test_gaussian_noise_statistics():
+    from sonar_env.acoustics import gaussian_noise
+
+    n = gaussian_noise(np.random.default_rng(0), (200_000,), 3.0)
+    assert n.dtype == np.float32
+    assert abs(float(n.mean())) < 0.03
+    assert float(n.std()) == pytest.approx(3.0, rel=0.01)
+    a = gaussian_noise(np.random.default_rng(5), (4, 4, 1024), 1.0)
+    b = gaussian_noise(np.random.default_rng(5), (4, 4, 1024), 1.0)
+    assert np.array_equal(a, b)

@@ -65,24 +65,30 @@ def leg_transmission(
     lead = start.shape[:-1]
     if centers.shape[0] == 0:
         return np.ones(lead)
-    axis = end - start
-    length = np.sqrt(np.einsum("...i,...i->...", axis, axis))
-    unit = axis / np.maximum(length, 1e-12)[..., None]
-    w = centers - start[..., None, :]  # (..., m, 2)
-    d1 = np.einsum("...mi,...i->...m", w, unit)
-    h = unit[..., None, 0] * w[..., 1] - unit[..., None, 1] * w[..., 0]
+    ax = end[..., 0] - start[..., 0]
+    ay = end[..., 1] - start[..., 1]
+    length = np.hypot(ax, ay)
+    inv = 1.0 / np.maximum(length, 1e-12)
+    ux = (ax * inv)[..., None]
+    uy = (ay * inv)[..., None]
+    wx = centers[:, 0] - start[..., 0, None]  # (..., m)
+    wy = centers[:, 1] - start[..., 1, None]
+    d1 = ux * wx + uy * wy
     d2 = length[..., None] - d1
     between = (d1 > 0.0) & (d2 > 0.0)
     if exclude is not None:
         between &= ~exclude
-    d1c = np.where(between, d1, 1.0)
-    d2c = np.where(between, d2, 1.0)
-    scale = np.sqrt(2.0 * (d1c + d2c) / (wavelength * d1c * d2c))
-    # Legs far from every strip skip the Fresnel integrals: 1 - T < 1e-3 there.
-    v1 = np.where(between, (h - radii) * scale, 50.0)
-    v2 = np.where(between, (h + radii) * scale, 51.0)
-    t = strip_transmission(v1, v2)
-    return np.prod(t, axis=-1)
+    idx = np.flatnonzero(between)
+    if idx.size == 0:
+        return np.ones(lead)
+    d1b = d1.ravel()[idx]
+    d2b = d2.ravel()[idx]
+    hb = (ux * wy - uy * wx).ravel()[idx]
+    ab = radii[idx % len(radii)]
+    scale = np.sqrt((d1b + d2b) / (d1b * d2b) * (2.0 / wavelength))
+    t = np.ones(d1.size)
+    t[idx] = strip_transmission((hb - ab) * scale, (hb + ab) * scale)
+    return t.reshape(d1.shape).prod(axis=-1)
 
 
 def segments_cross(

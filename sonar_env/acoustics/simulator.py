@@ -355,15 +355,16 @@ class EchoSimulator:
         valid = same & (u >= 0.0) & (u <= 1.0)
         to_tx = spec - self.positions[:, None, None, :]
         to_rx = spec - self.positions[None, :, None, :]
-        cos_tx = to_tx[..., 0] / np.maximum(np.linalg.norm(to_tx, axis=-1), 1e-9)
-        cos_rx = to_rx[..., 0] / np.maximum(np.linalg.norm(to_rx, axis=-1), 1e-9)
+        cos_tx = to_tx[..., 0] / np.maximum(np.hypot(to_tx[..., 0], to_tx[..., 1]), 1e-9)
+        cos_rx = to_rx[..., 0] / np.maximum(np.hypot(to_rx[..., 0], to_rx[..., 1]), 1e-9)
         amp = piston_directivity(self.ka, cos_tx) * piston_directivity(self.ka, cos_rx)
         amp *= np.exp(-self.attenuation * total) / np.maximum(total, 1e-3)
         if len(radii):
             tx_pos = np.broadcast_to(self.positions[:, None, None, :], spec.shape)
-            rx_pos = np.broadcast_to(self.positions[None, :, None, :], spec.shape)
-            amp *= leg_transmission(tx_pos, spec, centers, radii, self.wavelength)
-            amp *= leg_transmission(spec, rx_pos, centers, radii, self.wavelength)
+            t_in = leg_transmission(tx_pos, spec, centers, radii, self.wavelength)
+            # Reciprocity: the specular point of (i, j) is that of (j, i), and a strip's
+            # transmission is the same both ways along a leg, so out(i, j) = in(j, i).
+            amp *= t_in * t_in.transpose(1, 0, 2)
         amp *= valid * self.channel_amp[:, :, None]
         nw = a.shape[0]
         ch = np.repeat(np.arange(self.n * self.n), nw)
