@@ -63,6 +63,9 @@ class SonarSensor:
             outside the ROI then leave no unexplained residual that would make OMP admit
             spurious atoms, and the solver works on a fraction of the rows.
         gate_level: Relative amplitude that counts as energy for the range gate.
+        single_precision: Solve in complex64/float32. The correlation H^H g is memory-bound
+            (a 1.25 cm H of the default ROI is 3.5 MB in complex128); halving the bytes
+            halves its time, and 24-bit mantissas are far below the ADC's 14 bits.
     """
 
     def __init__(
@@ -75,6 +78,7 @@ class SonarSensor:
         background: NDArray[np.float64] | None = None,
         range_gate: bool = True,
         gate_level: float = 1e-3,
+        single_precision: bool = True,
     ) -> None:
         if solver not in ("omp", "ols", "pinv", "tikhonov", "fista"):
             raise ValueError(f"solver must be one of omp, ols, pinv, tikhonov, fista; got {solver!r}")
@@ -94,6 +98,11 @@ class SonarSensor:
             peak = np.abs(sensing_matrix.H).max(axis=1)
             self.gate = peak > gate_level * peak.max()
             H = np.ascontiguousarray(sensing_matrix.H[self.gate])
+        self._dtype: type[np.generic] | None = None
+        if single_precision:
+            matrix = H.H if isinstance(H, SensingMatrix) else H
+            self._dtype = np.complex64 if np.iscomplexobj(matrix) else np.float32
+            H = np.ascontiguousarray(matrix, dtype=self._dtype)
         self._solve = make_solver(H, solver, solver_options or {})
 
     def acquire(self, pose: Pose, rng: np.random.Generator | None = None) -> Acquisition:
@@ -111,7 +120,9 @@ class SonarSensor:
         if self.background is not None:
             raw = raw - self.background
         g = self.sensing_matrix.transform(raw)
-        rec = self._solve(g if self.gate is None else g[self.gate])
+        if self.gate is not None:
+            g = g[self.gate]
+        rec = self._solve(g if self._dtype is None else g.astype(self._dtype))
         image = np.asarray(rec.image, dtype=float).reshape(self.sensing_matrix.grid.shape)
         detected = self.detections(rec, image)
         tag = pose if pose is not None else acquisition.pose
