@@ -15,7 +15,7 @@ import json
 import platform
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -80,19 +80,41 @@ def sparse_signals(
     return out, truths
 
 
-def per_second(fn: Callable[[], Any], items: int, repeats: int, min_time: float) -> float:
-    """Best-of-``repeats`` throughput, each repeat running ``fn`` for at least ``min_time`` s."""
-    fn()  # warm caches and lazy factorisations outside the timed region
-    best = 0.0
-    for _ in range(repeats):
-        calls, start = 0, time.perf_counter()
-        while True:
+def _rate(fn: Callable[[], Any], items: int, min_time: float) -> float:
+    """Items per second of ``fn`` run repeatedly for at least ``min_time`` seconds."""
+    calls, start = 0, time.perf_counter()
+    while True:
+        fn()
+        calls += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_time:
+            return calls * items / elapsed
+
+
+def interleaved_rates(
+    jobs: dict[str, tuple[Callable[[], Any], int, bool]], repeats: int, min_time: float
+) -> dict[str, float]:
+    """Best-of-``repeats`` throughput of every job, the jobs taking turns within a repeat.
+
+    Taking turns means a neighbour's load burst hits ours and the baseline alike, so the
+    ratios stay fair on a shared machine.
+
+    Args:
+        jobs: name -> (function, items per call, run with one BLAS thread).
+        repeats: Rounds; each job's best round is kept.
+        min_time: Seconds per job per round.
+
+    Returns:
+        name -> items per second.
+    """
+    best = dict.fromkeys(jobs, 0.0)
+    for fn, _, one_thread in jobs.values():  # warm caches and lazy factorisations
+        with _one_blas_thread() if one_thread else nullcontext():
             fn()
-            calls += 1
-            elapsed = time.perf_counter() - start
-            if elapsed >= min_time:
-                break
-        best = max(best, calls * items / elapsed)
+    for _ in range(repeats):
+        for name, (fn, items, one_thread) in jobs.items():
+            with _one_blas_thread() if one_thread else nullcontext():
+                best[name] = max(best[name], _rate(fn, items, min_time))
     return best
 
 
@@ -124,43 +146,42 @@ def bench_grid(
         "m_baseband": base_h.shape[0],
     }
 
-    with _one_blas_thread():
-        out["single_baseband"] = per_second(lambda: base.solve(nxt()), 1, repeats, min_time)
+    Ha, Hb = analytic_h.H, base_h.H
 
     def batched() -> object:
         return base.solve(to_baseband(batch, N_SAMPLES, SAMPLE_RATE, CARRIER, DECIMATION).T)
 
-    out["batched_baseband_blas_default"] = per_second(batched, BATCH, repeats, min_time)
-    with _one_blas_thread():
-        out["batched_baseband_blas1"] = per_second(batched, BATCH, repeats, min_time)
+    def textbook_baseband() -> object:
+        g = to_baseband(nxt(), N_SAMPLES, SAMPLE_RATE, CARRIER, DECIMATION)
+        return textbook_omp(Hb, g, MAX_ATOMS, NOVELTY)
+
+    # Single-signal jobs, ours and the baseline's alike, run with one BLAS thread.
+    rates = interleaved_rates(
+        {
+            "single_baseband": (lambda: base.solve(nxt()), 1, True),
+            "textbook_fullrate": (
+                lambda: textbook_omp(Ha, analytic_signal(nxt(), N_SAMPLES), MAX_ATOMS, NOVELTY),
+                1,
+                True,
+            ),
+            "batched_baseband_blas_default": (batched, BATCH, False),
+            "batched_baseband_blas1": (batched, BATCH, True),
+            "single_fullrate": (lambda: full.solve(nxt()), 1, True),
+            "batched_fullrate": (
+                lambda: full.solve(analytic_signal(batch, N_SAMPLES).T),
+                BATCH,
+                False,
+            ),
+            "textbook_baseband": (textbook_baseband, 1, True),
+        },
+        repeats,
+        min_time,
+    )
+    out.update(rates)
     # The thread count is a deployment choice: report both, headline the better one.
     out["batched_baseband"] = max(
-        out["batched_baseband_blas_default"], out["batched_baseband_blas1"]
+        rates["batched_baseband_blas_default"], rates["batched_baseband_blas1"]
     )
-    with _one_blas_thread():
-        out["single_fullrate"] = per_second(lambda: full.solve(nxt()), 1, repeats, min_time)
-    out["batched_fullrate"] = per_second(
-        lambda: full.solve(analytic_signal(batch, N_SAMPLES).T), BATCH, repeats, min_time
-    )
-    Ha, Hb = analytic_h.H, base_h.H
-    with _one_blas_thread():  # the baseline gets the same thread setting as our single path
-        out["textbook_fullrate"] = per_second(
-            lambda: textbook_omp(Ha, analytic_signal(nxt(), N_SAMPLES), MAX_ATOMS, NOVELTY),
-            1,
-            repeats,
-            min_time,
-        )
-        out["textbook_baseband"] = per_second(
-            lambda: textbook_omp(
-                Hb,
-                to_baseband(nxt(), N_SAMPLES, SAMPLE_RATE, CARRIER, DECIMATION),
-                MAX_ATOMS,
-                NOVELTY,
-            ),
-            1,
-            repeats,
-            min_time,
-        )
 
     # Maps unchanged by baseband; batched == single; Batch-OMP == textbook.
     check_raw, check_truth = sparse_signals(raw_h.H, 200, rng)
