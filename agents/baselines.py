@@ -45,6 +45,7 @@ class StaticPolicy(Policy):
     name = "static"
 
     def act(self, obs: dict[str, NDArray[Any]]) -> int:
+        """STOP: the reading at reset is all the paper's method takes."""
         return Action.STOP
 
 
@@ -57,12 +58,15 @@ class RandomPolicy(Policy):
         self.budget = budget
 
     def act(self, obs: dict[str, NDArray[Any]]) -> int:
+        """A uniformly random move, or STOP once the budget is spent."""
         if self.t > self.budget:
             return Action.STOP
         return int(self.rng.choice(sorted(MOVES)))
 
 
-def _maps(env: SonarMappingEnv, obs: dict[str, NDArray[Any]]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+def _maps(
+    env: SonarMappingEnv, obs: dict[str, NDArray[Any]]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Occupancy probability and observed mask from an observation, shape (ny, nx)."""
     shape = env.world.shape
     occ = np.asarray(obs["occupancy"], dtype=float).reshape(shape)
@@ -77,7 +81,9 @@ def _occupied(env: SonarMappingEnv, occ: NDArray[np.float64]) -> NDArray[np.bool
     return occ > 1.0 / (1.0 + np.exp(-env.map.config.occupied))
 
 
-def hidden_cells(env: SonarMappingEnv, obs: dict[str, NDArray[Any]], depth: float = 0.12) -> NDArray[np.float64]:
+def hidden_cells(
+    env: SonarMappingEnv, obs: dict[str, NDArray[Any]], depth: float = 0.12
+) -> NDArray[np.float64]:
     """World centres of never-observed cells within ``depth`` behind a detected obstacle.
 
     These are where a shadowed obstacle can hide: what the paper's "move and look again"
@@ -107,6 +113,7 @@ class HeuristicPolicy(Policy):
         self.sweep, self.min_hidden = sweep, min_hidden
 
     def act(self, obs: dict[str, NDArray[Any]]) -> int:
+        """The next orbit of the sweep, or STOP when no hidden cell is left."""
         if len(hidden_cells(self.env, obs)) < self.min_hidden:
             return Action.STOP
         plan = [Action.ORBIT_LEFT] * self.sweep + [Action.ORBIT_RIGHT] * (2 * self.sweep)
@@ -125,10 +132,13 @@ class NextBestViewPolicy(Policy):
 
     name = "nbv"
 
-    def __init__(self, min_gain: float = 1.0, cost_per_metre: float = 5.0, near: float = 0.15) -> None:
+    def __init__(
+        self, min_gain: float = 1.0, cost_per_metre: float = 5.0, near: float = 0.15
+    ) -> None:
         self.min_gain, self.cost_per_metre, self.near = min_gain, cost_per_metre, near
 
     def act(self, obs: dict[str, NDArray[Any]]) -> int:
+        """The move of largest predicted gain net of its cost, or STOP."""
         env = self.env
         occ, _ = _maps(env, obs)
         centres = env.world.centers.reshape(-1, 2)
@@ -146,7 +156,11 @@ class NextBestViewPolicy(Policy):
             target = robot.target(pose, a)
             if not env.world.contains(np.array([target.x, target.y])):
                 continue
-            if len(det) and np.min(np.hypot(det[:, 0] - target.x, det[:, 1] - target.y)) < robot.config.min_obstacle_distance:
+            if (
+                len(det)
+                and np.min(np.hypot(det[:, 0] - target.x, det[:, 1] - target.y))
+                < robot.config.min_obstacle_distance
+            ):
                 continue
             gain = float(weight[self._observed_from(target, det)].sum())
             value = gain - self.cost_per_metre * np.hypot(target.x - pose.x, target.y - pose.y)
@@ -163,7 +177,11 @@ def _pose(obs: dict[str, NDArray[Any]], env: SonarMappingEnv) -> Pose:
     """The believed pose back from the observation's scaled pose vector."""
     x, y, c, s = (float(v) for v in obs["pose"])
     x0, y0 = env.world.origin
-    return Pose(x0 + (x + 1) / 2 * env.world.width, y0 + (y + 1) / 2 * env.world.height, float(np.arctan2(s, c)))
+    return Pose(
+        x0 + (x + 1) / 2 * env.world.width,
+        y0 + (y + 1) / 2 * env.world.height,
+        float(np.arctan2(s, c)),
+    )
 
 
 BASELINES: dict[str, type[Policy]] = {

@@ -1,4 +1,6 @@
-"""Compare policies: `sonar-env compare --policies static,heuristic,ppo --episodes N --seed S --out DIR`.
+"""Compare policies on held-out scenes; write a table and plots.
+
+`sonar-env compare --policies static,heuristic,ppo --episodes N --seed S --out DIR`
 
 Writes ``DIR/comparison.json``, ``DIR/comparison.md`` (the table), ``DIR/policies.png``
 (per-policy bars), ``DIR/learning_curve.png`` (from a training run's evaluations, if given)
@@ -39,7 +41,9 @@ def plot_bars(results: dict[str, dict[str, Any]], path: Path) -> None:
     rates = ["shadowed_resolved_rate", "exact_map_rate", "f1"]
     x = np.arange(len(names))
     for i, key in enumerate(rates):
-        axes[0].bar(x + (i - 1) * 0.27, [results[n][key] for n in names], 0.27, label=key.replace("_", " "))
+        axes[0].bar(
+            x + (i - 1) * 0.27, [results[n][key] for n in names], 0.27, label=key.replace("_", " ")
+        )
     axes[0].set_xticks(x, names)
     axes[0].set_ylim(0, 1.05)
     axes[0].legend(loc="lower right", fontsize=8)
@@ -122,7 +126,9 @@ def episode_strip(policy: str, seed: int, path: Path, max_frames: int = 6) -> No
     plt.close(fig)
 
 
-def compare(policies: list[str], episodes: int, seed: int, out: Path, run_dir: Path | None = None) -> dict[str, Any]:
+def compare(
+    policies: list[str], episodes: int, seed: int, out: Path, run_dir: Path | None = None
+) -> dict[str, Any]:
     """Evaluate each policy, write the table and the plots, return the results."""
     out.mkdir(parents=True, exist_ok=True)
     results = {p: evaluate(p, episodes, seed) for p in policies}
@@ -142,7 +148,11 @@ def compare(policies: list[str], episodes: int, seed: int, out: Path, run_dir: P
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env compare`."""
-    parser.add_argument("--policies", default="static,random,heuristic,nbv,ppo", help="comma-separated policy names/paths")
+    parser.add_argument(
+        "--policies",
+        default="static,random,heuristic,nbv,ppo",
+        help="comma-separated policy names/paths",
+    )
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=2026)
     parser.add_argument("--out", type=Path, default=Path("runs/compare"))
@@ -152,7 +162,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run `sonar-env compare`."""
-    results = compare([p.strip() for p in args.policies.split(",") if p.strip()], args.episodes, args.seed, args.out, args.run)
+    results = compare(
+        [p.strip() for p in args.policies.split(",") if p.strip()],
+        args.episodes,
+        args.seed,
+        args.out,
+        args.run,
+    )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     return 0

@@ -1,4 +1,7 @@
-"""Evaluate a policy on held-out scenes: `sonar-env evaluate --policy NAME --episodes N --seed S`."""
+"""Evaluate a policy on held-out scenes.
+
+`sonar-env evaluate --policy NAME --episodes N --seed S --json PATH`
+"""
 
 from __future__ import annotations
 
@@ -45,6 +48,7 @@ class SB3Policy(Policy):
         self.name = self.path.stem
 
     def act(self, obs: dict[str, Any]) -> int:
+        """The model's deterministic action."""
         action, _ = self.model.predict(obs, deterministic=True)
         return int(action)
 
@@ -56,7 +60,8 @@ def make_policy(name: str) -> Policy:
     path = SHIPPED_PPO if name == "ppo" else Path(name)
     if not path.exists():
         raise ValueError(
-            f"--policy {name!r} is neither a baseline ({', '.join(BASELINES)}, ppo) nor an existing model file"
+            f"--policy {name!r} is neither a baseline ({', '.join(BASELINES)}, ppo) "
+            "nor an existing model file"
         )
     return SB3Policy(path)
 
@@ -72,14 +77,20 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
 
 
 def run_episodes(
-    policy: Policy, episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None, progress: bool = True
+    policy: Policy,
+    episodes: int,
+    seed: int,
+    env_kwargs: dict[str, Any] | None = None,
+    progress: bool = True,
 ) -> list[EpisodeResult]:
     """Run ``episodes`` episodes of ``policy`` on scenes drawn from ``seed``."""
     register_envs()
     env = gym.make(ENV_ID, **(env_kwargs or {}))
     results = []
     try:
-        for ep_seed in tqdm(episode_seeds(seed, episodes), desc=policy.name, disable=not progress, leave=False):
+        for ep_seed in tqdm(
+            episode_seeds(seed, episodes), desc=policy.name, disable=not progress, leave=False
+        ):
             obs, info = env.reset(seed=ep_seed)
             policy.reset(env.unwrapped, np.random.default_rng(ep_seed))  # type: ignore[arg-type]
             total, steps, done = 0.0, 0, False
@@ -117,7 +128,9 @@ def summarise(results: list[EpisodeResult]) -> dict[str, float | int]:
     shadowed = sum(r.shadowed_at_start for r in results)
     return {
         "episodes": n,
-        "shadowed_resolved_rate": sum(r.shadowed_resolved for r in results) / shadowed if shadowed else float("nan"),
+        "shadowed_resolved_rate": sum(r.shadowed_resolved for r in results) / shadowed
+        if shadowed
+        else float("nan"),
         "resolved_rate": tp / (tp + fn) if tp + fn else float("nan"),
         "exact_map_rate": sum(r.exact_map for r in results) / n if n else float("nan"),
         "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else float("nan"),
@@ -129,21 +142,39 @@ def summarise(results: list[EpisodeResult]) -> dict[str, float | int]:
     }
 
 
-def evaluate(policy: str, episodes: int, seed: int, env_kwargs: dict[str, Any] | None = None, progress: bool = True) -> dict[str, Any]:
+def evaluate(
+    policy: str,
+    episodes: int,
+    seed: int,
+    env_kwargs: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Evaluate ``policy`` and return the JSON-ready summary."""
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
     pol = make_policy(policy)
     results = run_episodes(pol, episodes, seed, env_kwargs, progress)
-    return {"policy": policy, "seed": seed, "env": ENV_ID, "env_kwargs": env_kwargs or {}, **summarise(results),
-            "per_episode": [asdict(r) for r in results]}
+    return {
+        "policy": policy,
+        "seed": seed,
+        "env": ENV_ID,
+        "env_kwargs": env_kwargs or {},
+        **summarise(results),
+        "per_episode": [asdict(r) for r in results],
+    }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env evaluate`."""
-    parser.add_argument("--policy", required=True, help="static, random, heuristic, nbv, ppo (shipped) or a model path")
+    parser.add_argument(
+        "--policy",
+        required=True,
+        help="static, random, heuristic, nbv, ppo (shipped) or a model path",
+    )
     parser.add_argument("--episodes", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=2026, help="held-out scene seed (never a training seed)")
+    parser.add_argument(
+        "--seed", type=int, default=2026, help="held-out scene seed (never a training seed)"
+    )
     parser.add_argument("--json", type=Path, help="write the summary here")
     parser.add_argument("--difficulty", default="medium", choices=["easy", "medium", "hard"])
 
@@ -151,8 +182,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run `sonar-env evaluate`."""
     out = evaluate(args.policy, args.episodes, args.seed, {"difficulty": args.difficulty})
-    keys = ["episodes", "shadowed_resolved_rate", "exact_map_rate", "f1", "fp_per_episode", "moves_mean"]
-    print("  ".join(f"{k}={out[k]:.3f}" if isinstance(out[k], float) else f"{k}={out[k]}" for k in keys))
+    keys = [
+        "episodes",
+        "shadowed_resolved_rate",
+        "exact_map_rate",
+        "f1",
+        "fp_per_episode",
+        "moves_mean",
+    ]
+    print(
+        "  ".join(
+            f"{k}={out[k]:.3f}" if isinstance(out[k], float) else f"{k}={out[k]}" for k in keys
+        )
+    )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2))

@@ -27,12 +27,12 @@ class MapFeatures(BaseFeaturesExtractor):
         shape = observation_space["occupancy"].shape
         self.image = len(shape) == 3
         if self.image:
+            # Stride 2 from the first layer: a cell (2.5 cm) is still resolved by the 5x5
+            # kernels, and the network stays cheap enough for PPO on two CPU cores.
             self.cnn = nn.Sequential(
-                nn.Conv2d(2, 16, 3, stride=1, padding=1),
+                nn.Conv2d(2, 16, 5, stride=2, padding=2),
                 nn.ReLU(),
-                nn.Conv2d(16, 32, 3, stride=2, padding=1),
-                nn.ReLU(),
-                nn.Conv2d(32, 32, 3, stride=2, padding=1),
+                nn.Conv2d(16, 16, 3, stride=2, padding=1),
                 nn.ReLU(),
                 nn.Flatten(),
             )

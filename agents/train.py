@@ -46,7 +46,9 @@ def make_vec_env(n_envs: int, seed: int, env_kwargs: dict[str, Any], kind: str =
 
     register_envs()
     cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[kind]
-    return sb3_make_vec_env(ENV_ID, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls)
+    return sb3_make_vec_env(
+        ENV_ID, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls
+    )
 
 
 def build_model(algo: str, env: Any, cfg: dict[str, Any], out: Path, seed: int) -> Any:
@@ -86,7 +88,9 @@ def load_model(path: Path, env: Any = None) -> Any:
 
 def latest_checkpoint(out: Path) -> Path | None:
     """The newest checkpoint in ``out/checkpoints``, if any."""
-    ckpts = sorted((out / "checkpoints").glob("model_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1]))
+    ckpts = sorted(
+        (out / "checkpoints").glob("model_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])
+    )
     return ckpts[-1] if ckpts else None
 
 
@@ -120,12 +124,18 @@ def train(
     eval_env = make_vec_env(1, episode_seeds(eval_seed, 1)[0], env_kwargs)
     ckpt = latest_checkpoint(out) if resume else None
     if resume and ckpt is None:
-        raise ValueError(f"--resume: no checkpoint in {out / 'checkpoints'}; train without --resume first")
+        raise ValueError(
+            f"--resume: no checkpoint in {out / 'checkpoints'}; train without --resume first"
+        )
     model = load_model(ckpt, env) if ckpt else build_model(algo, env, cfg, out, seed)
     every = max(int(cfg.get("eval_every", 20_000)) // n_envs, 1)
     callbacks = CallbackList(
         [
-            CheckpointCallback(max(int(cfg.get("checkpoint_every", 50_000)) // n_envs, 1), str(out / "checkpoints"), "model"),
+            CheckpointCallback(
+                max(int(cfg.get("checkpoint_every", 50_000)) // n_envs, 1),
+                str(out / "checkpoints"),
+                "model",
+            ),
             EvalCallback(
                 eval_env,
                 n_eval_episodes=int(cfg.get("eval_episodes", 50)),
@@ -158,7 +168,9 @@ def train(
         "config": cfg,
         "wall_seconds": round(time.time() - started, 1),
         "resumed_from": str(ckpt) if ckpt else None,
-        "command": " ".join(["sonar-env", *sys.argv[1:]]) if sys.argv and "sonar-env" in sys.argv[0] else None,
+        "command": " ".join(["sonar-env", *sys.argv[1:]])
+        if sys.argv and "sonar-env" in sys.argv[0]
+        else None,
         "python": platform.python_version(),
     }
     (out / "run.json").write_text(json.dumps(record, indent=2))
@@ -171,17 +183,34 @@ def train(
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env train`."""
     parser.add_argument("--algo", choices=ALGORITHMS, default="ppo")
-    parser.add_argument("--timesteps", type=int, help="total environment steps (default: the config's)")
+    parser.add_argument(
+        "--timesteps", type=int, help="total environment steps (default: the config's)"
+    )
     parser.add_argument("--n-envs", type=int, help="parallel envs (default: the config's)")
-    parser.add_argument("--out", type=Path, required=True, help="run directory (model, checkpoints, logs)")
-    parser.add_argument("--config", type=Path, help="TOML hyper-parameters (default: agents/configs/ALGO.toml)")
+    parser.add_argument(
+        "--out", type=Path, required=True, help="run directory (model, checkpoints, logs)"
+    )
+    parser.add_argument(
+        "--config", type=Path, help="TOML hyper-parameters (default: agents/configs/ALGO.toml)"
+    )
     parser.add_argument("--seed", type=int, help="override the config's seed")
-    parser.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    parser.add_argument(
+        "--resume", action="store_true", help="continue from the newest checkpoint in --out"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run `sonar-env train`."""
-    path = train(args.algo, args.timesteps, args.n_envs, args.out, args.config, args.resume, args.seed, not args.no_progress)
+    path = train(
+        args.algo,
+        args.timesteps,
+        args.n_envs,
+        args.out,
+        args.config,
+        args.resume,
+        args.seed,
+        not args.no_progress,
+    )
     print(f"saved {path}")
     return 0

@@ -128,7 +128,9 @@ class OccupancyMap:
         self.views.fill(0)
         self.hits.fill(0)
 
-    def footprint(self, pose: Pose) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    def footprint(
+        self, pose: Pose
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
         """World cells inside the ROI at ``pose``.
 
         Returns:
@@ -137,7 +139,11 @@ class OccupancyMap:
         roi = self.roi
         hx, hy = roi.rows * roi.pitch / 2.0, roi.cols * roi.pitch / 2.0
         cx, cy = roi.center
-        corners = pose.to_world(np.array([[cx - hx, cy - hy], [cx + hx, cy - hy], [cx + hx, cy + hy], [cx - hx, cy + hy]]))
+        corners = pose.to_world(
+            np.array(
+                [[cx - hx, cy - hy], [cx + hx, cy - hy], [cx + hx, cy + hy], [cx - hx, cy + hy]]
+            )
+        )
         # Only the world cells under the ROI's bounding box can be in it: a few hundred of
         # the map's cells, not all of them.
         ny, nx = self.world.shape
@@ -173,7 +179,8 @@ class OccupancyMap:
         detected = np.asarray(detected, dtype=bool).reshape(-1)
         if detected.shape != (self.roi.n_cells,):
             raise ValueError(
-                f"detected must have one entry per ROI cell ({self.roi.n_cells}), got {detected.shape}"
+                f"detected must have one entry per ROI cell ({self.roi.n_cells}), "
+                f"got {detected.shape}"
             )
         cells, _, bar = self.footprint(pose)
         det_bar = self.roi.centers[detected]
@@ -199,12 +206,17 @@ class OccupancyMap:
     def cells_of(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
         """Flat indices of the distinct world cells holding ``points`` (outside ones dropped)."""
         ny, nx = self.world.shape
-        ij = np.floor((np.asarray(points, dtype=float).reshape(-1, 2) - self.world.origin) / self.world.resolution)
+        ij = np.floor(
+            (np.asarray(points, dtype=float).reshape(-1, 2) - self.world.origin)
+            / self.world.resolution
+        )
         ij = ij.astype(np.int64)
         ok = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
         return np.unique(ij[ok, 1] * nx + ij[ok, 0])
 
-    def in_shadow(self, points: NDArray[np.float64], detections: NDArray[np.float64]) -> NDArray[np.bool_]:
+    def in_shadow(
+        self, points: NDArray[np.float64], detections: NDArray[np.float64]
+    ) -> NDArray[np.bool_]:
         """True for bar-frame points behind any detection, as seen from the bar centre."""
         if len(detections) == 0:
             return np.zeros(len(points), dtype=bool)
@@ -259,7 +271,9 @@ class MapScore:
         return bool(self.resolved.all()) and self.false_positive_cells == 0
 
 
-def score_map(occupied_points: NDArray[np.float64], obstacles: NDArray[np.float64], tolerance: float) -> MapScore:
+def score_map(
+    occupied_points: NDArray[np.float64], obstacles: NDArray[np.float64], tolerance: float
+) -> MapScore:
     """Compare occupied world cells with the true obstacle centres.
 
     Args:

@@ -68,7 +68,12 @@ class MotionConfig:
         for name in ("step", "turn", "orbit", "orbit_radius", "max_translation", "max_turn"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"MotionConfig.{name} must be positive, got {getattr(self, name)}")
-        for name in ("workspace_margin", "min_obstacle_distance", "pose_noise_xy", "pose_noise_heading"):
+        for name in (
+            "workspace_margin",
+            "min_obstacle_distance",
+            "pose_noise_xy",
+            "pose_noise_heading",
+        ):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"MotionConfig.{name} must be >= 0, got {getattr(self, name)}")
 
@@ -101,7 +106,9 @@ class Robot:
         """The pose a continuous action (dx, dy, dheading) in [-1, 1] commands."""
         a = np.clip(np.asarray(action, dtype=float).reshape(-1), -1.0, 1.0)
         if a.shape != (3,) or not np.all(np.isfinite(a)):
-            raise ValueError(f"continuous action must be 3 finite numbers (dx, dy, dheading), got {action!r}")
+            raise ValueError(
+                f"continuous action must be 3 finite numbers (dx, dy, dheading), got {action!r}"
+            )
         c = self.config
         return pose.compose(a[0] * c.max_translation, a[1] * c.max_translation, a[2] * c.max_turn)
 

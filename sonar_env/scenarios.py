@@ -54,25 +54,36 @@ class ScenarioConfig:
     def __post_init__(self) -> None:
         lo, hi = self.n_obstacles
         if not 1 <= lo <= hi:
-            raise ValueError(f"ScenarioConfig.n_obstacles must be 1 <= min <= max, got {self.n_obstacles}")
+            raise ValueError(
+                f"ScenarioConfig.n_obstacles must be 1 <= min <= max, got {self.n_obstacles}"
+            )
         if self.mode not in ("occluded", "random"):
-            raise ValueError(f"ScenarioConfig.mode must be 'occluded' or 'random', got {self.mode!r}")
+            raise ValueError(
+                f"ScenarioConfig.mode must be 'occluded' or 'random', got {self.mode!r}"
+            )
         if self.mode == "occluded" and not (self.min_shadowed >= 1 and lo >= 2 * self.min_shadowed):
             raise ValueError(
                 "'occluded' mode needs min_shadowed >= 1 and at least 2 obstacles per shadowed one "
-                f"(an occluder and what it hides), got min_shadowed={self.min_shadowed}, n_obstacles={self.n_obstacles}"
+                f"(an occluder and what it hides), got min_shadowed={self.min_shadowed}, "
+                f"n_obstacles={self.n_obstacles}"
             )
         if not self.min_spacing >= 2 * self.radius:
-            raise ValueError("ScenarioConfig.min_spacing must be at least one diameter: cylinders cannot overlap")
+            raise ValueError(
+                "ScenarioConfig.min_spacing must be at least one diameter: cylinders cannot overlap"
+            )
         if not 0 < self.shadow_depth[0] <= self.shadow_depth[1]:
-            raise ValueError(f"ScenarioConfig.shadow_depth must be 0 < min <= max, got {self.shadow_depth}")
+            raise ValueError(
+                f"ScenarioConfig.shadow_depth must be 0 < min <= max, got {self.shadow_depth}"
+            )
 
 
 #: Named difficulty levels (obstacle count, spacing, how many shadowed).
 DIFFICULTIES: dict[str, ScenarioConfig] = {
     "easy": ScenarioConfig(n_obstacles=(2, 2), min_shadowed=1, shadow_depth=(0.06, 0.10)),
     "medium": ScenarioConfig(n_obstacles=(2, 4), min_shadowed=1),
-    "hard": ScenarioConfig(n_obstacles=(4, 5), min_spacing=0.04, min_shadowed=2, shadow_depth=(0.04, 0.09)),
+    "hard": ScenarioConfig(
+        n_obstacles=(4, 5), min_spacing=0.04, min_shadowed=2, shadow_depth=(0.04, 0.09)
+    ),
 }
 
 
@@ -109,7 +120,11 @@ class ScenarioGenerator:
         x0, y0, _, h = self.arena
         c = self.config
         jx, jy, jh = rng.uniform(-1.0, 1.0, 3)
-        return Pose(x0 + 0.05 + c.start_jitter_xy * jx, y0 + h / 2 + c.start_jitter_xy * jy, c.start_jitter_heading * jh)
+        return Pose(
+            x0 + 0.05 + c.start_jitter_xy * jx,
+            y0 + h / 2 + c.start_jitter_xy * jy,
+            c.start_jitter_heading * jh,
+        )
 
     def sample(self, rng: np.random.Generator) -> Scenario:
         """Draw one scenario.

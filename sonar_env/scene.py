@@ -31,7 +31,9 @@ class Cylinder:
         if not (math.isfinite(self.x) and math.isfinite(self.y)):
             raise ValueError(f"Cylinder centre must be finite, got ({self.x}, {self.y})")
         if not (math.isfinite(self.radius) and self.radius > 0):
-            raise ValueError(f"Cylinder radius must be a positive number of metres, got {self.radius}")
+            raise ValueError(
+                f"Cylinder radius must be a positive number of metres, got {self.radius}"
+            )
 
 
 @dataclass(frozen=True)
@@ -49,7 +51,9 @@ class Wall:
     def __post_init__(self) -> None:
         a, b = np.asarray(self.start, float), np.asarray(self.end, float)
         if a.shape != (2,) or b.shape != (2,) or not np.all(np.isfinite([*a, *b])):
-            raise ValueError(f"Wall end points must be finite (x, y) pairs, got {self.start}, {self.end}")
+            raise ValueError(
+                f"Wall end points must be finite (x, y) pairs, got {self.start}, {self.end}"
+            )
         if np.allclose(a, b):
             raise ValueError("Wall start and end coincide: a wall needs a length")
         object.__setattr__(self, "start", (float(a[0]), float(a[1])))

@@ -81,17 +81,25 @@ class SonarSensor:
         single_precision: bool = True,
     ) -> None:
         if solver not in ("omp", "ols", "pinv", "tikhonov", "fista"):
-            raise ValueError(f"solver must be one of omp, ols, pinv, tikhonov, fista; got {solver!r}")
+            raise ValueError(
+                f"solver must be one of omp, ols, pinv, tikhonov, fista; got {solver!r}"
+            )
         if not 0 < threshold <= 1:
-            raise ValueError(f"threshold is a fraction of the maximum pixel in (0, 1], got {threshold}")
+            raise ValueError(
+                f"threshold is a fraction of the maximum pixel in (0, 1], got {threshold}"
+            )
         self.backend = backend
         self.sensing_matrix = sensing_matrix
         self.solver = solver
         self.threshold = threshold
         shape = (sensing_matrix.n_tx, sensing_matrix.n_rx, sensing_matrix.n_samples)
         if background is not None and np.shape(background) != shape:
-            raise ValueError(f"background must have the capture's shape {shape}, got {np.shape(background)}")
-        self.background = None if background is None else np.asarray(background, dtype=float).reshape(-1)
+            raise ValueError(
+                f"background must have the capture's shape {shape}, got {np.shape(background)}"
+            )
+        self.background = (
+            None if background is None else np.asarray(background, dtype=float).reshape(-1)
+        )
         self.gate: NDArray[np.bool_] | None = None
         H: SensingMatrix | NDArray[Any] = sensing_matrix
         if range_gate:
@@ -130,11 +138,15 @@ class SonarSensor:
             raise ValueError("the capture carries no pose: pass pose= to reconstruct()")
         return Reading(tag, image, detected, rec, acquisition)
 
-    def read(self, pose: Pose, rng: np.random.Generator | None = None, believed: Pose | None = None) -> Reading:
+    def read(
+        self, pose: Pose, rng: np.random.Generator | None = None, believed: Pose | None = None
+    ) -> Reading:
         """Acquire at the true ``pose`` and reconstruct, tagging with the ``believed`` pose."""
         return self.reconstruct(self.acquire(pose, rng), believed or pose)
 
-    def detections(self, rec: recon.Reconstruction, image: NDArray[np.float64]) -> NDArray[np.bool_]:
+    def detections(
+        self, rec: recon.Reconstruction, image: NDArray[np.float64]
+    ) -> NDArray[np.bool_]:
         """Detection mask per ROI cell: the support for OMP/OLS, a threshold otherwise."""
         flat = image.reshape(-1)
         if self.solver in SPARSE_SOLVERS:

@@ -16,7 +16,14 @@ from sonar_env.cli import main
 @pytest.mark.parametrize("name", sorted(BASELINES))
 def test_baselines_run_and_report_the_metrics(name):
     out = evaluate(name, episodes=3, seed=11, progress=False)
-    for key in ("shadowed_resolved_rate", "exact_map_rate", "f1", "fp_per_episode", "moves_mean", "episodes"):
+    for key in (
+        "shadowed_resolved_rate",
+        "exact_map_rate",
+        "f1",
+        "fp_per_episode",
+        "moves_mean",
+        "episodes",
+    ):
         assert key in out
     assert out["episodes"] == 3
 
@@ -59,7 +66,22 @@ def test_tiny_training_run_end_to_end(tmp_path):
     # Resume continues from the checkpoint; the saved model evaluates through the CLI.
     train("ppo", 64, 2, out, cfg, resume=True, progress=False)
     js = tmp_path / "eval.json"
-    assert main(["evaluate", "--policy", str(model), "--episodes", "2", "--seed", "9", "--json", str(js)]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--policy",
+                str(model),
+                "--episodes",
+                "2",
+                "--seed",
+                "9",
+                "--json",
+                str(js),
+            ]
+        )
+        == 0
+    )
     assert json.loads(js.read_text())["episodes"] == 2
 
 

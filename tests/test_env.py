@@ -24,7 +24,9 @@ VARIANTS = [
 ]
 
 
-@pytest.mark.parametrize("kwargs", VARIANTS, ids=lambda k: ",".join(f"{a}={b}" for a, b in k.items()) or "default")
+@pytest.mark.parametrize(
+    "kwargs", VARIANTS, ids=lambda k: ",".join(f"{a}={b}" for a, b in k.items()) or "default"
+)
 def test_checkers_pass_without_warnings(kwargs):
     from gymnasium.utils.env_checker import check_env as gym_check
     from stable_baselines3.common.env_checker import check_env as sb3_check
@@ -145,7 +147,7 @@ def test_bad_arguments_say_what_is_wrong():
 
 def test_stop_terminates_and_charges_unresolved():
     env = gym.make(ENV_ID)
-    _, info = env.reset(seed=0)
+    env.reset(seed=0)
     _, r, term, trunc, info2 = env.step(Action.STOP)
     assert term and not trunc
     assert r <= -(info2["n_obstacles"] - info2["resolved"]) + 1e-9

@@ -73,7 +73,9 @@ def run(args: argparse.Namespace) -> int:
         vector[f"{mode}_{n}"] = vector_steps_per_s(mode, n, args.seconds)
     if gym.spec(ENV_ID).vector_entry_point is not None:
         for n in (16, 64):
-            vector[f"vector_entry_point_{n}"] = vector_steps_per_s("vector_entry_point", n, args.seconds)
+            vector[f"vector_entry_point_{n}"] = vector_steps_per_s(
+                "vector_entry_point", n, args.seconds
+            )
     best = max(vector, key=vector.__getitem__)
     out = {
         "steps_per_s_single": single,
@@ -90,5 +92,12 @@ def run(args: argparse.Namespace) -> int:
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2))
-    print(json.dumps({k: out[k] for k in ("steps_per_s_single", "steps_per_s_vector", "vector_mode", "n_envs")}))
+    print(
+        json.dumps(
+            {
+                k: out[k]
+                for k in ("steps_per_s_single", "steps_per_s_vector", "vector_mode", "n_envs")
+            }
+        )
+    )
     return 0

@@ -74,18 +74,36 @@ class MapRenderer:
         h = self.world.shape[0] * SCALE
         return np.stack([(xy[..., 0] - x0) * k, h - (xy[..., 1] - y0) * k], axis=-1)
 
-    def _disc(self, img: NDArray[np.uint8], xy: tuple[float, float], r: float, color: tuple[int, int, int]) -> None:
+    def _disc(
+        self, img: NDArray[np.uint8], xy: tuple[float, float], r: float, color: tuple[int, int, int]
+    ) -> None:
         cx, cy = self._px(np.array(xy))
         rp = max(r * SCALE / self.world.resolution, 2.0)
-        self._mask(img, lambda xx, yy: (xx - cx) ** 2 + (yy - cy) ** 2 <= rp**2, (cx, cy), rp + 1, color)
+        self._mask(
+            img, lambda xx, yy: (xx - cx) ** 2 + (yy - cy) ** 2 <= rp**2, (cx, cy), rp + 1, color
+        )
 
-    def _ring(self, img: NDArray[np.uint8], xy: tuple[float, float], r: float, color: tuple[int, int, int]) -> None:
+    def _ring(
+        self, img: NDArray[np.uint8], xy: tuple[float, float], r: float, color: tuple[int, int, int]
+    ) -> None:
         cx, cy = self._px(np.array(xy))
         rp = r * SCALE / self.world.resolution
-        self._mask(img, lambda xx, yy: np.abs(np.hypot(xx - cx, yy - cy) - rp) <= 1.5, (cx, cy), rp + 2, color)
+        self._mask(
+            img,
+            lambda xx, yy: np.abs(np.hypot(xx - cx, yy - cy) - rp) <= 1.5,
+            (cx, cy),
+            rp + 2,
+            color,
+        )
 
     @staticmethod
-    def _mask(img: NDArray[np.uint8], inside: Any, c: tuple[float, float], half: float, color: tuple[int, int, int]) -> None:
+    def _mask(
+        img: NDArray[np.uint8],
+        inside: Any,
+        c: tuple[float, float],
+        half: float,
+        color: tuple[int, int, int],
+    ) -> None:
         h, w = img.shape[:2]
         r0, r1 = max(int(c[1] - half), 0), min(int(c[1] + half) + 2, h)
         c0, c1 = max(int(c[0] - half), 0), min(int(c[0] + half) + 2, w)
@@ -94,7 +112,14 @@ class MapRenderer:
         yy, xx = np.mgrid[r0:r1, c0:c1]
         img[r0:r1, c0:c1][inside(xx + 0.5, yy + 0.5)] = color
 
-    def _line(self, img: NDArray[np.uint8], a: NDArray[np.float64], b: NDArray[np.float64], color: tuple[int, int, int], width: int = 1) -> None:
+    def _line(
+        self,
+        img: NDArray[np.uint8],
+        a: NDArray[np.float64],
+        b: NDArray[np.float64],
+        color: tuple[int, int, int],
+        width: int = 1,
+    ) -> None:
         pa, pb = self._px(a), self._px(b)
         n = int(np.ceil(np.hypot(*(pb - pa)))) + 1
         t = np.linspace(0.0, 1.0, n)[:, None]
@@ -110,7 +135,11 @@ class MapRenderer:
         g = self.roi
         hx, hy = g.rows * g.pitch / 2, g.cols * g.pitch / 2
         cx, cy = g.center
-        corners = env.pose.to_world(np.array([[cx - hx, cy - hy], [cx + hx, cy - hy], [cx + hx, cy + hy], [cx - hx, cy + hy]]))
+        corners = env.pose.to_world(
+            np.array(
+                [[cx - hx, cy - hy], [cx + hx, cy - hy], [cx + hx, cy + hy], [cx - hx, cy + hy]]
+            )
+        )
         for i in range(4):
             self._line(img, corners[i], corners[(i + 1) % 4], BEAM)
         # Beam edges from the bar to the ROI's near corners.
@@ -138,4 +167,3 @@ class MapRenderer:
             self._image.set_data(frame)
         self._figure.canvas.draw_idle()
         plt.pause(1.0 / self.fps)
-

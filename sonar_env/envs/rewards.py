@@ -35,7 +35,9 @@ class RewardConfig:
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
             if not value >= 0:
-                raise ValueError(f"RewardConfig.{name} is a magnitude and must be >= 0, got {value}")
+                raise ValueError(
+                    f"RewardConfig.{name} is a magnitude and must be >= 0, got {value}"
+                )
 
 
 def shadow_reward(
@@ -47,7 +49,9 @@ def shadow_reward(
     fp_change: int,
 ) -> float:
     """The mapping part of the privileged reward for one step."""
-    gained = cfg.resolve * (newly_resolved - lost) + cfg.shadowed_bonus * (newly_resolved_shadowed - lost_shadowed)
+    gained = cfg.resolve * (newly_resolved - lost) + cfg.shadowed_bonus * (
+        newly_resolved_shadowed - lost_shadowed
+    )
     return gained - cfg.false_positive * fp_change
 
 

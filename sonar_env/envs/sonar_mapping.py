@@ -19,7 +19,7 @@ from sonar_env.backends.simulated import SimulatedBackend
 from sonar_env.envs.rewards import RewardConfig, RewardName, infogain_reward, shadow_reward
 from sonar_env.geometry import Pose
 from sonar_env.mapping import FusionConfig, OccupancyMap, WorldGrid, score_map
-from sonar_env.robot import MOVES, Action, MotionConfig, Robot, motion_cost
+from sonar_env.robot import Action, MotionConfig, Robot, motion_cost
 from sonar_env.scenarios import DIFFICULTIES, Scenario, ScenarioConfig, ScenarioGenerator
 from sonar_env.scene import Scene
 from sonar_env.sensing import default_sensing_matrix, simulated_background
@@ -45,19 +45,22 @@ GEOMETRIES: dict[str, GeometryPreset] = {
     # poles then leave little residual, which on a 2.5 cm H spawned ghost atoms 4-9 cm away
     # (heuristic policy, 60 held-out episodes: 0.93 false-positive cells per episode on the
     # 2.5 cm H, 0.00 on the 1.25 cm H).
-    "arena": GeometryPreset(WorldGrid(1.0, 1.0, 0.025), RoiGrid(18, 18, 0.0125, (0.60, 0.0)), DIFFICULTIES["medium"]),
+    "arena": GeometryPreset(
+        WorldGrid(1.0, 1.0, 0.025), RoiGrid(18, 18, 0.0125, (0.60, 0.0)), DIFFICULTIES["medium"]
+    ),
     # The paper's floor (125 cm long, 30 cm wide) and its 5 x 5 ROI of 2.5 cm cells.
     "paper": GeometryPreset(
         WorldGrid(1.25, 0.30, 0.025),
         RoiGrid.paper(),
-        replace(DIFFICULTIES["medium"], cluster_radius=0.05, n_obstacles=(2, 3), start_jitter_xy=0.01),
+        replace(
+            DIFFICULTIES["medium"], cluster_radius=0.05, n_obstacles=(2, 3), start_jitter_xy=0.01
+        ),
     ),
 }
 
 
 class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
-    """
-    ## Description
+    """## Description
 
     A bar of four 50 kHz transducers stands on the floor of an arena with vertical
     cylinders (2.5 cm poles). Each acquisition fires every transducer in turn and records on
@@ -154,7 +157,7 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
     * v0: initial version.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}  # noqa: RUF012 (Gymnasium API)
 
     def __init__(
         self,
@@ -180,7 +183,10 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         resolve_tolerance: float = 0.0375,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
         if action_type not in ("discrete", "continuous"):
             raise ValueError(f"action_type must be 'discrete' or 'continuous', got {action_type!r}")
         if reward not in ("shadow", "infogain"):
@@ -188,7 +194,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         if geometry not in GEOMETRIES:
             raise ValueError(f"geometry must be one of {sorted(GEOMETRIES)}, got {geometry!r}")
         if difficulty not in DIFFICULTIES:
-            raise ValueError(f"difficulty must be one of {sorted(DIFFICULTIES)}, got {difficulty!r}")
+            raise ValueError(
+                f"difficulty must be one of {sorted(DIFFICULTIES)}, got {difficulty!r}"
+            )
         preset = GEOMETRIES[geometry]
         self.render_mode = render_mode
         self.action_type = action_type
@@ -197,7 +205,11 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         self.rig = rig or Rig.paper()
         self.medium = medium or Medium()
         if scenario is None:
-            scenario = preset.scenario if difficulty == "medium" else _fit(DIFFICULTIES[difficulty], preset.scenario)
+            scenario = (
+                preset.scenario
+                if difficulty == "medium"
+                else _fit(DIFFICULTIES[difficulty], preset.scenario)
+            )
         self.scenario_config = scenario
         self.robot = Robot(motion)
         self.rewards = rewards or RewardConfig()
@@ -207,7 +219,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
 
         if isinstance(sensing_matrix, (str, Path)):
             sensing_matrix = SensingMatrix.load(sensing_matrix)
-        self.sensing_matrix = sensing_matrix or default_sensing_matrix(preset.roi, self.rig, self.medium)
+        self.sensing_matrix = sensing_matrix or default_sensing_matrix(
+            preset.roi, self.rig, self.medium
+        )
         self.roi = self.sensing_matrix.grid
         self.backend = backend or SimulatedBackend(Scene(), rig=self.rig, medium=self.medium)
         if reward == "shadow" and not isinstance(self.backend, SimulatedBackend):
@@ -217,7 +231,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             )
         if background is None and isinstance(self.backend, SimulatedBackend):
             background = simulated_background(self.rig, self.medium)
-        self.sensor = SonarSensor(self.backend, self.sensing_matrix, solver, solver_options, background=background)
+        self.sensor = SonarSensor(
+            self.backend, self.sensing_matrix, solver, solver_options, background=background
+        )
         self.map = OccupancyMap(self.world, self.roi, fusion, self.scenario_config.radius)
         x0, y0 = self.world.origin
         self.generator = ScenarioGenerator(
@@ -272,7 +288,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         if "scene" in options:
             scene = options["scene"]
             if not isinstance(scene, Scene):
-                raise ValueError(f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}")
+                raise ValueError(
+                    f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}"
+                )
             start = options.get("pose") or self.generator.start_pose(self.np_random)
             scenario = Scenario(scene, start)
         else:
@@ -280,7 +298,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             if "pose" in options:
                 scenario = Scenario(scenario.scene, options["pose"])
         if not isinstance(scenario.start, Pose):
-            raise ValueError(f"options['pose'] must be a sonar_env.Pose, got {type(scenario.start).__name__}")
+            raise ValueError(
+                f"options['pose'] must be a sonar_env.Pose, got {type(scenario.start).__name__}"
+            )
         self.scene = scenario.scene
         self.backend.scene = self.scene  # type: ignore[attr-defined]
         self.pose = self.true_pose = scenario.start
@@ -296,10 +316,15 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             self.render()
         return self._observation(), self._info()
 
-    def step(self, action: Any) -> tuple[dict[str, NDArray[Any]], float, bool, bool, dict[str, Any]]:
+    def step(
+        self, action: Any
+    ) -> tuple[dict[str, NDArray[Any]], float, bool, bool, dict[str, Any]]:
         """Move (or not), acquire, reconstruct, fuse, and score."""
         stop = self.action_type == "discrete" and int(action) == Action.STOP
-        before, entropy_before = self.pose, self.map.entropy() if self.reward_name == "infogain" else 0.0
+        before, entropy_before = (
+            self.pose,
+            self.map.entropy() if self.reward_name == "infogain" else 0.0,
+        )
         reward = 0.0
         if not stop:
             target = self._target(action)
@@ -309,7 +334,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             if target != self.pose:
                 dx, dy = self.pose.to_bar([target.x, target.y])
                 dh = target.heading - self.pose.heading
-                reached = self.robot.execute(self.true_pose.compose(float(dx), float(dy), dh), self.np_random)
+                reached = self.robot.execute(
+                    self.true_pose.compose(float(dx), float(dy), dh), self.np_random
+                )
             self._blocked = not self.robot.allowed(reached, self.scene, self.world)
             if not self._blocked and target != self.pose:
                 self.true_pose, self.pose = reached, target
@@ -327,10 +354,14 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         from sonar_env.envs.rendering import MapRenderer
 
         if self.render_mode is None:
-            gym.logger.warn('render() was called without a render_mode; pass render_mode="rgb_array" to make()')
+            gym.logger.warn(
+                'render() was called without a render_mode; pass render_mode="rgb_array" to make()'
+            )
             return None
         if self._renderer is None:
-            self._renderer = MapRenderer(self.world, self.roi, self.render_mode, self.metadata["render_fps"])
+            self._renderer = MapRenderer(
+                self.world, self.roi, self.render_mode, self.metadata["render_fps"]
+            )
         return self._renderer.draw(self)
 
     def close(self) -> None:
@@ -344,7 +375,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
     def _target(self, action: Any) -> Pose:
         if self.action_type == "discrete":
             if not self.action_space.contains(np.int64(action)):
-                raise ValueError(f"action must be an integer in [0, {len(Action) - 1}], got {action!r}")
+                raise ValueError(
+                    f"action must be an integer in [0, {len(Action) - 1}], got {action!r}"
+                )
             return self.robot.target(self.pose, int(action))
         return self.robot.target_continuous(self.pose, np.asarray(action))
 
@@ -355,7 +388,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
     def _shadowed(self, scene: Scene, pose: Pose) -> NDArray[np.bool_]:
         if len(scene) == 0:
             return np.zeros(0, dtype=bool)
-        return np.asarray(occlusion(scene, pose, rig=self.rig, medium=self.medium).shadowed, dtype=bool)
+        return np.asarray(
+            occlusion(scene, pose, rig=self.rig, medium=self.medium).shadowed, dtype=bool
+        )
 
     def _score(self) -> tuple[NDArray[np.bool_], int]:
         s = score_map(self.map.occupied_points(), self.scene.centers, self.resolve_tolerance)
@@ -364,7 +399,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
     def _mapping_reward(self, stop: bool, entropy_before: float) -> float:
         resolved, fps = self._score()
         if self.reward_name == "infogain":
-            value = 0.0 if stop else infogain_reward(self.rewards, entropy_before, self.map.entropy())
+            value = (
+                0.0 if stop else infogain_reward(self.rewards, entropy_before, self.map.entropy())
+            )
         else:
             new, lost = resolved & ~self._resolved, self._resolved & ~resolved
             sh = self.shadowed_at_start
@@ -419,9 +456,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         if self.observe_echoes:
             full_scale = float(2 ** (self.rig.adc_bits - 1))
             raw = reading.acquisition.echoes.reshape(-1) if reading is not None else 0.0
-            obs["echoes"] = np.clip(np.asarray(raw, dtype=np.float32) / full_scale, -1.0, 1.0) * np.ones(
-                self.observation_space["echoes"].shape, dtype=np.float32
-            )
+            obs["echoes"] = np.clip(
+                np.asarray(raw, dtype=np.float32) / full_scale, -1.0, 1.0
+            ) * np.ones(self.observation_space["echoes"].shape, dtype=np.float32)
         return obs
 
     def _info(self) -> dict[str, Any]:
@@ -444,4 +481,6 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
 
 def _fit(difficulty: ScenarioConfig, preset: ScenarioConfig) -> ScenarioConfig:
     """A difficulty level placed in a geometry (the geometry keeps its cluster size)."""
-    return replace(difficulty, cluster_radius=preset.cluster_radius, start_jitter_xy=preset.start_jitter_xy)
+    return replace(
+        difficulty, cluster_radius=preset.cluster_radius, start_jitter_xy=preset.start_jitter_xy
+    )
