@@ -1,0 +1,72 @@
+"""The low-level API for someone else's sim loop: acquire, reconstruct, fuse; no Gymnasium."""
+
+from __future__ import annotations
+
+import runpy
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from recon import RoiGrid
+from sonar_env import OccupancyMap, Pose, Scene, SimulatedBackend, SonarSensor, WorldGrid
+from sonar_env.acoustics import Medium, Rig
+from sonar_env.mapping import FusionConfig, score_map
+from sonar_env.sensing import default_sensing_matrix, simulated_background
+
+ROI = RoiGrid(18, 18, 0.0125, (0.60, 0.0))
+
+
+def _sensor(scene):
+    rig, medium = Rig.paper(), Medium()
+    return SonarSensor(
+        SimulatedBackend(scene, rig, medium),
+        default_sensing_matrix(ROI, rig, medium),
+        background=simulated_background(rig, medium),
+    )
+
+
+def test_single_pole_is_found_where_it_is_for_any_heading():
+    for heading in (0.0, 0.7, -2.0):
+        pose = Pose(0.5, 0.5, heading)
+        pole = pose.to_world([0.61, 0.03])
+        sensor = _sensor(Scene([tuple(pole)]))
+        reading = sensor.read(pose, np.random.default_rng(1))
+        world = OccupancyMap(WorldGrid(2.0, 2.0, 0.025, origin=(-0.5, -0.5)), ROI)
+        world.fuse(pose, reading.detected)
+        s = score_map(world.occupied_points(), np.array([pole]), 0.0375)
+        assert s.resolved.all() and s.false_positive_cells == 0
+
+
+def test_shadow_region_stays_unknown_and_free_space_goes_down():
+    pose = Pose(0.05, 0.5, 0.0)
+    sensor = _sensor(Scene([(0.65, 0.5)]))
+    world = OccupancyMap(WorldGrid(), ROI)
+    world.fuse(pose, sensor.read(pose).detected)
+    behind = world.cells_of(np.array([[0.72, 0.5]]))
+    beside = world.cells_of(np.array([[0.65, 0.58]]))
+    assert world.log_odds.reshape(-1)[behind] == 0.0  # hidden: nothing learnt
+    assert world.log_odds.reshape(-1)[beside] < 0.0  # seen empty
+    assert world.views.reshape(-1)[behind] == 0
+
+
+def test_reconstruct_rejects_a_capture_without_pose():
+    sensor = _sensor(Scene([(0.6, 0.0)]))
+    cap = sensor.acquire(Pose())
+    object.__setattr__(cap, "pose", None)
+    with pytest.raises(ValueError, match="pose"):
+        sensor.reconstruct(cap)
+
+
+def test_bad_fusion_config_and_detections():
+    with pytest.raises(ValueError, match="miss"):
+        FusionConfig(miss=0.3)
+    with pytest.raises(ValueError, match="one entry per ROI cell"):
+        OccupancyMap(WorldGrid(), ROI).fuse(Pose(), np.zeros(3, bool))
+
+
+def test_example_script_runs(capsys):
+    runpy.run_path(
+        str(Path(__file__).parents[1] / "examples" / "own_sim_loop.py"), run_name="__main__"
+    )
+    assert "resolved [True, True]" in capsys.readouterr().out
