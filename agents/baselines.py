@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from sonar_env.envs.sonar_mapping import SonarMappingEnv
 from sonar_env.geometry import Pose
-from sonar_env.robot import MOVES, Action, Robot
+from sonar_env.robot import MOVES, Action
 
 
 class Policy(abc.ABC):
@@ -121,52 +121,67 @@ class HeuristicPolicy(Policy):
 
 
 class NextBestViewPolicy(Policy):
-    """Greedy next-best-view: the move whose predicted information gain is largest.
+    """Next-best-view planner: the move sequence whose predicted information gain is largest.
 
-    For each candidate move, the map's own inverse sensor model (the one the fusion uses)
-    predicts which cells the reading would observe from the new pose: those in the ROI
-    footprint and not in the acoustic shadow of an obstacle already on the map. The gain
-    is the entropy of those cells near detected obstacles; the move cost is subtracted.
-    STOP when no move gains ``min_gain`` bits.
+    Candidates are each move repeated 1 to ``horizon`` times. For every pose along a
+    candidate, the map's own inverse sensor model (the one the fusion uses) predicts the
+    cells a reading would observe: those in the ROI footprint and not in the acoustic
+    shadow of an obstacle already on the map. The gain is the number of never-observed
+    cells near detected obstacles (where something can still hide) that the candidate
+    uncovers; the path length, at ``cost_per_metre``, is subtracted. The first move of the
+    best candidate is taken; STOP when no candidate gains ``min_gain`` cells.
     """
 
     name = "nbv"
 
     def __init__(
-        self, min_gain: float = 1.0, cost_per_metre: float = 5.0, near: float = 0.15
+        self,
+        min_gain: float = 3.0,
+        cost_per_metre: float = 5.0,
+        near: float = 0.12,
+        horizon: int = 3,
     ) -> None:
-        self.min_gain, self.cost_per_metre, self.near = min_gain, cost_per_metre, near
+        self.min_gain, self.cost_per_metre, self.near, self.horizon = (
+            min_gain,
+            cost_per_metre,
+            near,
+            horizon,
+        )
 
     def act(self, obs: dict[str, NDArray[Any]]) -> int:
-        """The move of largest predicted gain net of its cost, or STOP."""
+        """The first move of the best candidate sequence, or STOP."""
         env = self.env
-        occ, _ = _maps(env, obs)
+        occ, seen = _maps(env, obs)
         centres = env.world.centers.reshape(-1, 2)
-        p = np.clip(occ.reshape(-1), 1e-6, 1 - 1e-6)
-        entropy = -(p * np.log2(p) + (1 - p) * np.log2(1 - p))
-        det = centres[_occupied(env, p)]
+        det = centres[_occupied(env, occ).reshape(-1)]
         if len(det) == 0:
             return Action.ACQUIRE if self.t == 1 else Action.STOP
+        # A cell seen once is decided, whatever its probability: only never-observed cells
+        # near what was found can still hide an obstacle.
         near = (np.linalg.norm(centres[:, None] - det[None], axis=-1) <= self.near).any(axis=1)
-        weight = entropy * near
-        pose = _pose(obs, env)
-        robot: Robot = env.robot
+        hidden = near & ~seen.reshape(-1)
+        start = _pose(obs, env)
         best, best_value = int(Action.STOP), self.min_gain
         for a in sorted(MOVES):
-            target = robot.target(pose, a)
-            if not env.world.contains(np.array([target.x, target.y])):
-                continue
-            if (
-                len(det)
-                and np.min(np.hypot(det[:, 0] - target.x, det[:, 1] - target.y))
-                < robot.config.min_obstacle_distance
-            ):
-                continue
-            gain = float(weight[self._observed_from(target, det)].sum())
-            value = gain - self.cost_per_metre * np.hypot(target.x - pose.x, target.y - pose.y)
-            if value > best_value:
-                best, best_value = int(a), value
+            pose, uncovered, length = start, np.zeros_like(hidden), 0.0
+            for _ in range(self.horizon):
+                nxt = env.robot.target(pose, a)
+                if not self._reachable(nxt, det):
+                    break
+                length += float(np.hypot(nxt.x - pose.x, nxt.y - pose.y))
+                pose = nxt
+                uncovered[self._observed_from(pose, det)] = True
+                value = float((uncovered & hidden).sum()) - self.cost_per_metre * length
+                if value > best_value:
+                    best, best_value = int(a), value
         return best
+
+    def _reachable(self, pose: Pose, detections: NDArray[np.float64]) -> bool:
+        env = self.env
+        if not env.world.contains(np.array([pose.x, pose.y])):
+            return False
+        d = np.hypot(detections[:, 0] - pose.x, detections[:, 1] - pose.y)
+        return bool(d.min() >= env.robot.config.min_obstacle_distance)
 
     def _observed_from(self, pose: Pose, detections: NDArray[np.float64]) -> NDArray[np.int64]:
         cells, _, bar = self.env.map.footprint(pose)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from agents.evaluate import evaluate, make_policy
+from sonar_env.blas import single_thread_blas
 
 COLUMNS = ["shadowed_resolved_rate", "exact_map_rate", "f1", "fp_per_episode", "moves_mean"]
 
@@ -162,6 +163,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run `sonar-env compare`."""
+    single_thread_blas()
     results = compare(
         [p.strip() for p in args.policies.split(",") if p.strip()],
         args.episodes,

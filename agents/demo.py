@@ -10,6 +10,7 @@ from pathlib import Path
 
 from agents.compare import compare
 from agents.evaluate import SHIPPED_PPO
+from sonar_env.blas import single_thread_blas
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,6 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo."""
+    single_thread_blas()
     policies = ["static", "random", "heuristic", "nbv"] + (["ppo"] if SHIPPED_PPO.exists() else [])
     compare(policies, args.episodes, args.seed, args.out)
     print(f"\nfigures and table in {args.out}/ (episode.png: one episode of {policies[-1]})")

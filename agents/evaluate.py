@@ -16,6 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from agents.baselines import BASELINES, Policy
+from sonar_env.blas import single_thread_blas
 from sonar_env.envs import ENV_ID, register_envs
 
 #: The shipped PPO policy (`--policy ppo`).
@@ -181,6 +182,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run `sonar-env evaluate`."""
+    single_thread_blas()
     out = evaluate(args.policy, args.episodes, args.seed, {"difficulty": args.difficulty})
     keys = [
         "episodes",

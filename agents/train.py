@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.evaluate import episode_seeds
+from sonar_env.blas import single_thread_blas
 
 #: Algorithms by name, one dict (SB3's ``policy_aliases`` style).
 ALGORITHMS = ("ppo", "dqn")
@@ -202,6 +203,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run `sonar-env train`."""
+    single_thread_blas()
     path = train(
         args.algo,
         args.timesteps,

@@ -17,6 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from sonar_env.blas import single_thread_blas
 from sonar_env.envs import ENV_ID, register_envs
 
 
@@ -67,6 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark and write JSON."""
     register_envs()
+    single_thread_blas()
     single = single_steps_per_s(args.seconds)
     vector: dict[str, float] = {}
     for mode, n in (("sync", 8), ("async", 2), ("async", 4)):
