@@ -27,6 +27,7 @@ p0 (1/(2r)) sqrt(a/(r+a)). Ranges are to the specular point (the centre minus a 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -45,6 +46,8 @@ from sonar_env.scene import Scene
 #: A path is labelled shadowed when its two-way amplitude is below -10 dB (0.32) of the
 #: unshadowed echo: a pole 2.5-5 cm in front on the same axis takes it to -8..-13 dB per leg.
 SHADOW_THRESHOLD_DB = -10.0
+#: Where :meth:`EchoSimulator.acquire_batch` parks padding cylinders (bar frame, metres).
+_DUMMY_CENTER = (-10.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -138,6 +141,169 @@ class EchoSimulator:
         np.rint(x, out=x)
         np.clip(x, self._lo, self._hi, out=x)
         return x
+
+    def acquire_batch(
+        self,
+        scenes: Sequence[Scene],
+        poses: Sequence[Pose],
+        rngs: Sequence[np.random.Generator | None],
+        samples: NDArray[np.int64] | None = None,
+    ) -> NDArray[np.float64]:
+        """Captures of B scenes at once; capture b equals ``acquire(scenes[b], poses[b], rngs[b])``.
+
+        The cylinder geometry of all scenes is one padded computation (zero-amplitude
+        dummies behind the bar fill scenes to the largest obstacle count) and the synthesis
+        is one ``bincount``. Each capture's noise comes from its own generator, drawn exactly
+        as :meth:`acquire` draws it, so the generators end in the same state.
+
+        Args:
+            scenes: One scene per capture.
+            poses: The bar's true pose per capture.
+            rngs: The noise source per capture (``None``: noise-free).
+            samples: Flat indices into a capture (``tx * n_rx * n_samples + rx * n_samples
+                + sample``) to return; ``None`` returns whole captures. Noise lookups,
+                rounding and clipping then run on those samples only.
+
+        Returns:
+            ADC counts, shape (B, n_tx, n_rx, n_samples), or (B, len(samples)).
+        """
+        B = len(scenes)
+        if not (len(poses) == len(rngs) == B):
+            raise ValueError(f"scenes, poses and rngs must have one entry per capture; got {B}, {len(poses)}, {len(rngs)}")
+        ch, amp, delay = self._batch_paths(scenes, poses)
+        n_ch, n_samples = self.n * self.n, self.rig.n_samples
+        flat = self._synthesize_flat(ch, amp, delay, B * n_ch).reshape(B, n_ch * self.stride)
+        bg = self.background.reshape(-1)
+        if samples is None:
+            x = flat.reshape(B, n_ch, self.stride)[:, :, :n_samples].reshape(B, -1) + bg
+        else:
+            # Gather straight from the padded layout (channel stride n_samples + taps).
+            x = flat[:, samples // n_samples * self.stride + samples % n_samples] + bg[samples]
+        size = n_ch * n_samples
+        if self.rig.noise_lsb > 0 and any(r is not None for r in rngs):
+            # gaussian_noise's draws, per capture and in order; looked up where needed only.
+            raw = np.zeros((B, size), dtype=np.uint16)
+            n_raw = -(-size // 4)
+            for b, rng in enumerate(rngs):
+                if rng is not None:
+                    raw[b] = rng.bit_generator.random_raw(n_raw).view(np.uint16)[:size]
+            noisy = np.array([r is not None for r in rngs])
+            picked = raw if samples is None else raw[:, samples]
+            noise = np.take(_normal_table(), picked)
+            noise *= np.float32(self.rig.noise_lsb)
+            if noisy.all():
+                x += noise
+            else:
+                x[noisy] += noise[noisy]
+        np.rint(x, out=x)
+        np.clip(x, self._lo, self._hi, out=x)
+        return x.reshape(B, self.n, self.n, n_samples) if samples is None else x
+
+    def _batch_paths(
+        self, scenes: Sequence[Scene], poses: Sequence[Pose]
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+        """Paths of B captures, channels numbered ``b * n_tx * n_rx + tx * n_rx + rx``."""
+        B, n_ch = len(scenes), self.n * self.n
+        if self.second_order or (self.walls and any(s.walls for s in scenes)):
+            # Walls and second order: scene by scene (still one synthesis for the batch).
+            parts = [self.paths(s, p) for s, p in zip(scenes, poses, strict=True)]
+            ch = np.concatenate([c + b * n_ch for b, (c, _, _) in enumerate(parts)])
+            return ch, np.concatenate([a for _, a, _ in parts]), np.concatenate([d for _, _, d in parts])
+        K = max((len(s) for s in scenes), default=0)
+        if K == 0:
+            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+        centers = np.empty((B, K, 2))
+        centers[:] = _DUMMY_CENTER  # behind the bar: no directivity, shadows nothing
+        radii = np.full((B, K), 0.0125)
+        valid = np.zeros((B, K), dtype=bool)
+        for b, (scene, pose) in enumerate(zip(scenes, poses, strict=True)):
+            world, r = self._scene_arrays_nocache(scene)
+            k = len(r)
+            if k:
+                centers[b, :k] = self._to_bar(world, pose)
+                radii[b, :k] = r
+                valid[b, :k] = True
+        geo = self._batch_legs(centers, radii, valid)
+        ux, uy, dist = geo["ux"], geo["uy"], geo["dist"]  # (B, n, K)
+        cos_bistatic = ux[:, :, None] * ux[:, None] + uy[:, :, None] * uy[:, None]  # (B, n, n, K)
+        cos_inc = np.sqrt(np.maximum(0.5 + 0.5 * cos_bistatic, 0.0))
+        a_cos = radii[:, None, None, :] * cos_inc
+        r1 = np.maximum(dist[:, :, None, :] - a_cos, 1e-3)
+        r2 = np.maximum(dist[:, None, :, :] - a_cos, 1e-3)
+        rho = a_cos * r1 / (a_cos + 2.0 * r1)
+        total = r1 + r2
+        amp = np.sqrt(rho / ((rho + r2) * r1 * total))
+        amp *= np.exp(-self.attenuation * total)
+        dt = geo["directivity"] * geo["transmission"]
+        amp *= dt[:, :, None, :] * dt[:, None, :, :]
+        amp *= self.channel_amp[:, :, None]
+        amp *= valid[:, None, None, :]
+        ch = np.repeat(np.arange(B * n_ch), K)
+        return ch, amp.ravel(), total.ravel() / self.c
+
+    @staticmethod
+    def _scene_arrays_nocache(scene: Scene) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return scene.centers, scene.radii
+
+    def _batch_legs(
+        self, centers: NDArray[np.float64], radii: NDArray[np.float64], valid: NDArray[np.bool_]
+    ) -> dict[str, NDArray[np.float64]]:
+        """:meth:`_legs` over a padded batch of wall-free scenes, arrays (B, n, K)."""
+        dx = centers[:, None, :, 0] - self._px[None]  # (B, n, K)
+        dy = centers[:, None, :, 1] - self._py[None]
+        dist = np.hypot(dx, dy)
+        inv = 1.0 / dist
+        ux = dx * inv
+        uy = dy * inv
+        x = np.abs(uy)
+        x *= self.ka
+        np.maximum(x, 1e-8, out=x)
+        directivity = j1(x)
+        directivity *= 2.0
+        directivity /= x
+        directivity *= (ux > 0.0) & (dist > radii[:, None, :])
+        K = radii.shape[1]
+        uxk, uyk = ux[..., None], uy[..., None]
+        dxm, dym = dx[:, :, None, :], dy[:, :, None, :]
+        d1 = uxk * dxm + uyk * dym  # (B, n, k, m)
+        d2 = (dist - radii[:, None, :])[..., None] - d1
+        occluder = valid[:, None, None, :] & self._not_self(K)[None]
+        idx = np.flatnonzero((d1 > 0.0) & (d2 > 0.0) & occluder)
+        if idx.size:
+            d1b = d1.ravel()[idx]
+            d2b = d2.ravel()[idx]
+            hb = (uxk * dym - uyk * dxm).ravel()[idx]
+            ab = np.broadcast_to(radii[:, None, None, :], d1.shape).ravel()[idx]
+            scale = np.sqrt((d1b + d2b) / (d1b * d2b) * (2.0 / self.wavelength))
+            strip = np.ones(d1.size)
+            strip[idx] = strip_transmission((hb - ab) * scale, (hb + ab) * scale)
+            t = strip.reshape(d1.shape).prod(axis=-1)
+        else:
+            t = np.ones(dist.shape)
+        return {"dist": dist, "ux": ux, "uy": uy, "directivity": directivity, "transmission": t}
+
+    def _synthesize_flat(
+        self,
+        ch: NDArray[np.int64],
+        amp: NDArray[np.float64],
+        delay: NDArray[np.float64],
+        n_channels: int,
+    ) -> NDArray[np.float64]:
+        """:meth:`_synthesize` for ``n_channels`` channels, flat (n_channels * stride,)."""
+        n_samples = self.rig.n_samples
+        os_ = self.oversample
+        m = np.rint(delay * (self.rig.sample_rate * os_)).astype(np.int64)
+        n0 = -(-m // os_)
+        phase = n0 * os_ - m
+        late = n0 >= n_samples
+        if late.any():
+            n0[late] = n_samples
+            amp = amp * ~late
+        start = ch * self.stride + n0
+        index = start[:, None] + self._tap_index
+        values = self.table[phase]
+        values *= amp[:, None]
+        return np.bincount(index.ravel(), weights=values.ravel(), minlength=n_channels * self.stride)
 
     def expected(self, scene: Scene, pose: Pose) -> NDArray[np.float64]:
         """The noise-free echoes before crosstalk and the ADC, shape (n_tx, n_rx, n_samples)."""

@@ -1,0 +1,529 @@
+"""SonarMapping as a natively batched vector env: one acquisition, one solve, one fusion per step."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from recon.baseband import _polyphase
+from sonar_env.envs.sonar_mapping import SonarMappingEnv
+from sonar_env.geometry import Pose
+from sonar_env.robot import Action, motion_cost
+from sonar_env.scenarios import Scenario
+from sonar_env.scene import Scene
+
+#: Solvers whose batch solve is vectorised over the batch (recon._greedy).
+BATCHED_SOLVERS = ("omp", "ols")
+
+
+class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], NDArray[Any]]):
+    """
+    ## Description
+
+    ``num_envs`` copies of :class:`~sonar_env.envs.sonar_mapping.SonarMappingEnv` stepped
+    together. Each step runs one batched acquisition (:meth:`EchoSimulator.acquire_batch`),
+    one baseband transform of the range-gated samples, one batched OMP solve and one
+    vectorised map fusion and score for all sub-envs, instead of ``num_envs`` of each.
+    Scene generation, motion and every random number stay per sub-env, from its own
+    ``np_random``: seeded with ``s``, sub-env ``i`` is seeded ``s + i`` as in
+    :class:`gymnasium.vector.SyncVectorEnv`, and the episodes match those of a
+    ``SyncVectorEnv`` of ``gym.make`` envs (up to single-precision rounding of the batched
+    solve, which rarely flips an OMP atom choice).
+
+    ## Action Space
+
+    ``batch_space`` of the single env's: ``MultiDiscrete([10] * num_envs)`` by default.
+
+    ## Observation Space
+
+    ``batch_space`` of the single env's ``Dict``: every key gets a leading ``num_envs`` axis.
+
+    ## Rewards
+
+    As the single env, per sub-env, ``float64`` of shape ``(num_envs,)``.
+
+    ## Starting State
+
+    As the single env. ``reset(seed=s)`` seeds sub-env ``i`` with ``s + i``;
+    ``options`` (``scene``, ``pose``, ``reset_mask``) apply as in ``SyncVectorEnv``.
+
+    ## Episode End
+
+    Terminated on STOP; truncated after ``max_episode_steps`` (20 from the spec). Autoreset
+    is ``NEXT_STEP``: the step after an episode ends resets that sub-env, returns its first
+    observation with reward 0, and ignores its action.
+
+    ## Arguments
+
+    ```python
+    gymnasium.make_vec("sonar_env/SonarMapping-v0", num_envs=64,
+                       vectorization_mode="vector_entry_point", **single_env_kwargs)
+    ```
+
+    * ``num_envs``: number of sub-envs.
+    * ``max_episode_steps``: truncation length (``None``: never truncate).
+    * every keyword of :class:`SonarMappingEnv` except ``render_mode`` (no rendering),
+      ``backend`` (the batch is simulated) and the image solvers (``solver`` must be
+      ``"omp"`` or ``"ols"``).
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, *, max_episode_steps: int | None = None, **kwargs: Any) -> None:
+        if int(num_envs) != num_envs or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if max_episode_steps is not None and (int(max_episode_steps) != max_episode_steps or max_episode_steps < 1):
+            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
+        if kwargs.get("render_mode") is not None:
+            raise ValueError("BatchedSonarMappingEnv does not render: use vectorization_mode='sync' to render")
+        if kwargs.get("backend") is not None:
+            raise ValueError("BatchedSonarMappingEnv simulates its captures: a backend needs vectorization_mode='sync'")
+        if kwargs.get("solver", "omp") not in BATCHED_SOLVERS:
+            raise ValueError(
+                f"BatchedSonarMappingEnv solves with {BATCHED_SOLVERS}, got solver={kwargs['solver']!r}: "
+                "use vectorization_mode='sync' for the image solvers"
+            )
+        kwargs.pop("render_mode", None)
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        # Sub-envs hold configuration, scene generation, motion and each one's np_random.
+        self.envs = [SonarMappingEnv(**kwargs) for _ in range(self.num_envs)]
+        first = self.envs[0]
+        self.render_mode = None
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._discrete = first.action_type == "discrete"
+        self._infogain = first.reward_name == "infogain"
+        self._as_image = first._as_image
+        self._observe_image = first.observe_image
+        self._observe_echoes = first.observe_echoes
+        self.world, self.roi, self.rewards = first.world, first.roi, first.rewards
+        self._simulator = first.backend.simulator  # type: ignore[attr-defined]
+        for env in self.envs:
+            env.generator.shadowed = self._labeller
+
+        self._init_sensor(first)
+        self._init_map(first)
+        n = self.num_envs
+        self._scenes: list[Scene] = [Scene()] * n
+        self._pose: list[Pose] = [Pose()] * n
+        self._true_pose: list[Pose] = [Pose()] * n
+        self._k = 0
+        self._alloc_obstacles(max(first.scenario_config.n_obstacles[1], 1))
+        self._false_positives = np.zeros(n, dtype=np.int64)
+        self._moves = np.zeros(n, dtype=np.int64)
+        self._blocked = np.zeros(n, dtype=bool)
+        self._elapsed = np.zeros(n, dtype=np.int64)
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._image = np.zeros((n, self.roi.n_cells), dtype=np.float32)
+        self._echoes = np.zeros((n, first.rig.n_tx * first.rig.n_rx * first.rig.n_samples), dtype=np.float32)
+        self._last_label: tuple[Scene, Pose, NDArray[np.bool_]] | None = None
+
+    # ------------------------------------------------------------------ setup
+    def _init_sensor(self, env: SonarMappingEnv) -> None:
+        sensor, H = env.sensor, env.sensing_matrix
+        self._solve = sensor._solve
+        self._dtype = sensor._dtype
+        self._transform = H.transform
+        self._gate = sensor.gate
+        raw_length = H.raw_length
+        background = np.zeros(raw_length) if sensor.background is None else sensor.background
+        self._baseband: tuple[int, NDArray[np.float64], NDArray[np.complex128] | None] | None = None
+        if H.representation == "baseband" and self._gate is not None and not self._observe_echoes:
+            # Range gate on the raw side: only the blocks feeding gated baseband rows are
+            # simulated, noised, rounded and transformed (a third of the capture).
+            d = H.decimation
+            blocks = np.flatnonzero(self._gate)
+            self._samples: NDArray[np.int64] | None = (blocks[:, None] * d + np.arange(d)).reshape(-1)
+            real, _, phase = _polyphase(H.n_samples, H.sample_rate, float(H.carrier_hz), d)  # type: ignore[arg-type]
+            block_phase = None if phase is None else phase[blocks % (H.n_samples // d)]
+            self._baseband = (d, real, block_phase)
+            self._background = background[self._samples]
+        else:
+            self._samples = None
+            self._background = background
+
+    def _init_map(self, env: SonarMappingEnv) -> None:
+        world, roi = self.world, self.roi
+        ny, nx = world.shape
+        self._ny, self._nx = ny, nx
+        self._n_cells = ny * nx
+        self._fusion = env.map.config
+        self._obstacle_radius = env.map.obstacle_radius
+        self._centers = world.centers.reshape(-1, 2)
+        self._roi_centers = roi.centers
+        n = self.num_envs
+        self.log_odds = np.zeros((n, self._n_cells))
+        self.views = np.zeros((n, self._n_cells), dtype=np.int32)
+        self.hits = np.zeros((n, self._n_cells), dtype=np.int32)
+        self._mark = np.zeros(n * self._n_cells, dtype=bool)
+        # A fixed window of world cells around the ROI centre's cell covers the footprint at
+        # any heading: the half-diagonal of the ROI plus a cell either side.
+        half = math.hypot(roi.rows * roi.pitch, roi.cols * roi.pitch) / 2.0
+        h = math.ceil(half / world.resolution) + 1
+        dj, di = np.meshgrid(np.arange(-h, h + 1), np.arange(-h, h + 1), indexing="ij")
+        self._window = (di.reshape(-1), dj.reshape(-1))
+
+    def _alloc_obstacles(self, k: int) -> None:
+        """Per-obstacle arrays padded to ``k`` obstacles (grown when a scene has more)."""
+        if k <= self._k:
+            return
+        n, old = self.num_envs, self._k
+        grow = [(n, k)]
+
+        def pad(a: NDArray[Any] | None, shape: tuple[int, ...]) -> NDArray[Any]:
+            out = np.zeros(shape, dtype=bool)
+            if a is not None and old:
+                out[..., :old] = a
+            return out
+
+        self._valid = pad(getattr(self, "_valid", None), *grow)
+        self._resolved = pad(getattr(self, "_resolved", None), *grow)
+        self._shadowed_at_start = pad(getattr(self, "_shadowed_at_start", None), *grow)
+        self._near = pad(getattr(self, "_near", None), (n, self._n_cells, k))
+        self._k = k
+
+    def _labeller(self, scene: Scene, pose: Pose) -> NDArray[np.bool_]:
+        # The generator labels its accepted scene from the start pose; reset needs the same
+        # labels, so keep the last ones instead of computing them twice.
+        shadowed = self.envs[0]._shadowed(scene, pose)
+        self._last_label = (scene, pose, shadowed)
+        return shadowed
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        """Reset every sub-env (or those in ``options["reset_mask"]``) and acquire once each."""
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed as a list needs one seed per sub-env ({n}), got {len(seeds)}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n, dtype=bool)
+        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (n,)):
+            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},)")
+        idx = np.flatnonzero(mask)
+        for i in idx:
+            gym.Env.reset(self.envs[i], seed=seeds[i])
+            self._begin_episode(int(i), options)
+        self._acquire_and_fuse(idx)
+        self._score_into_state(idx)
+        self._autoreset[idx] = False
+        return self._observation(), self._info()
+
+    def step(
+        self, actions: NDArray[Any]
+    ) -> tuple[dict[str, NDArray[Any]], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+        """Step every sub-env; those whose episode ended last step are reset instead."""
+        actions = np.asarray(actions)
+        n = self.num_envs
+        if actions.shape[:1] != (n,):
+            raise ValueError(f"actions must have a leading axis of num_envs={n}, got shape {actions.shape}")
+        if self._discrete and not np.all((actions >= 0) & (actions < len(Action)) & (actions == np.rint(actions))):
+            raise ValueError(f"actions must be integers in [0, {len(Action) - 1}], got {actions!r}")
+        resetting = self._autoreset.copy()
+        stop = np.zeros(n, dtype=bool)
+        if self._discrete:
+            stop = (actions == Action.STOP) & ~resetting
+        cost = np.zeros(n)
+        entropy_before = self._entropy() if self._infogain else np.zeros(n)
+        for i in range(n):
+            if resetting[i]:
+                self._begin_episode(i, {})
+            elif not stop[i]:
+                cost[i] = self._move(i, actions[i])
+        acquiring = np.flatnonzero(~stop)
+        self._acquire_and_fuse(acquiring)
+        stepped = ~resetting
+        reward = np.zeros(n)
+        reward -= self.rewards.step + self.rewards.motion * cost
+        reward -= self.rewards.blocked * self._blocked
+        reward[stop] = 0.0
+        reward += self._mapping_reward(stop, entropy_before)
+        reward[resetting] = 0.0
+        self._elapsed += stepped
+        terminated = stop.copy()
+        truncated = np.zeros(n, dtype=bool)
+        if self.max_episode_steps is not None:
+            truncated = stepped & (self._elapsed >= self.max_episode_steps)
+        self._autoreset = terminated | truncated
+        return self._observation(), reward, terminated, truncated, self._info()
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close the sub-envs (their simulated backends)."""
+        for env in self.envs:
+            env.close()
+
+    # ------------------------------------------------------------------ per sub-env
+    def _begin_episode(self, i: int, options: dict[str, Any]) -> None:
+        """SonarMappingEnv.reset up to the first acquisition (which is batched)."""
+        env = self.envs[i]
+        unknown = set(options) - {"scene", "pose"}
+        if unknown:
+            raise ValueError(f"reset options are 'scene', 'pose' and 'reset_mask'; unknown: {sorted(unknown)}")
+        self._last_label = None
+        if "scene" in options:
+            scene = options["scene"]
+            if not isinstance(scene, Scene):
+                raise ValueError(f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}")
+            scenario = Scenario(scene, options.get("pose") or env.generator.start_pose(env.np_random))
+        else:
+            scenario = env.generator.sample(env.np_random)
+            if "pose" in options:
+                scenario = Scenario(scenario.scene, options["pose"])
+        if not isinstance(scenario.start, Pose):
+            raise ValueError(f"options['pose'] must be a sonar_env.Pose, got {type(scenario.start).__name__}")
+        scene, start = scenario.scene, scenario.start
+        self._scenes[i] = scene
+        self._pose[i] = self._true_pose[i] = start
+        last = self._last_label
+        if last is not None and last[0] is scene and last[1] == start:
+            shadowed = last[2]
+        else:
+            shadowed = env._shadowed(scene, start)
+        k = len(scene)
+        self._alloc_obstacles(k)
+        self.log_odds[i] = 0.0
+        self.views[i] = 0
+        self.hits[i] = 0
+        self._valid[i] = False
+        self._valid[i, :k] = True
+        self._shadowed_at_start[i] = False
+        self._shadowed_at_start[i, :k] = shadowed
+        self._resolved[i] = False
+        self._near[i] = False
+        if k:
+            d = np.linalg.norm(self._centers[:, None, :] - scene.centers[None, :, :], axis=-1)
+            self._near[i, :, :k] = d <= env.resolve_tolerance
+        self._false_positives[i] = 0
+        self._moves[i] = 0
+        self._blocked[i] = False
+        self._elapsed[i] = 0
+
+    def _move(self, i: int, action: Any) -> float:
+        """SonarMappingEnv.step's motion; returns its motion cost."""
+        env = self.envs[i]
+        pose, true_pose = self._pose[i], self._true_pose[i]
+        if self._discrete:
+            target = env.robot.target(pose, int(action))
+        else:
+            target = env.robot.target_continuous(pose, np.asarray(action))
+        reached = true_pose
+        if target != pose:
+            dx, dy = pose.to_bar([target.x, target.y])
+            dh = target.heading - pose.heading
+            reached = env.robot.execute(true_pose.compose(float(dx), float(dy), dh), env.np_random)
+        blocked = not env.robot.allowed(reached, self._scenes[i], self.world)
+        self._blocked[i] = blocked
+        if not blocked and target != pose:
+            self._true_pose[i], self._pose[i] = reached, target
+            self._moves[i] += 1
+        return motion_cost(pose, self._pose[i])
+
+    # ------------------------------------------------------------------ batched hot path
+    def _acquire_and_fuse(self, idx: NDArray[np.int64]) -> None:
+        if idx.size == 0:
+            return
+        scenes = [self._scenes[i] for i in idx]
+        poses = [self._true_pose[i] for i in idx]
+        rngs = [self.envs[i].np_random for i in idx]
+        x = self._simulator.acquire_batch(scenes, poses, rngs, self._samples)
+        x = x.reshape(len(idx), -1)
+        if self._observe_echoes:
+            full_scale = float(2 ** (self.envs[0].rig.adc_bits - 1))
+            self._echoes[idx] = np.clip(x.astype(np.float32) / full_scale, -1.0, 1.0)
+        x -= self._background
+        if self._baseband is not None:
+            d, real, phase = self._baseband
+            g = (x.reshape(-1, d) @ real).view(np.complex128)[:, 0]
+            g = g.reshape(len(idx), -1)
+            if phase is not None:
+                g = g * phase
+        else:
+            g = self._transform(x.T).T
+            if self._gate is not None:
+                g = g[:, self._gate]
+        g = np.ascontiguousarray(g, dtype=self._dtype)
+        rec = self._solve(g.T)
+        if self._observe_image:
+            flat = np.asarray(rec.image, dtype=float).reshape(self.roi.n_cells, -1).T
+            peak = flat.max(axis=1, initial=0.0)
+            img = np.divide(flat, peak[:, None], out=flat.copy(), where=peak[:, None] > 0)
+            self._image[idx] = np.clip(img.astype(np.float32), 0.0, 1.0)
+        self._fuse(idx, rec.support)
+
+    def _fuse(self, idx: NDArray[np.int64], supports: list[NDArray[np.int64]]) -> None:
+        """OccupancyMap.fuse for the sub-envs ``idx`` at once (see sonar_env.mapping)."""
+        B, roi, world, cfg = len(idx), self.roi, self.world, self._fusion
+        nx, ny, N = self._nx, self._ny, self._n_cells
+        x = np.array([self._pose[i].x for i in idx])
+        y = np.array([self._pose[i].y for i in idx])
+        heading = np.array([self._pose[i].heading for i in idx])
+        c, s = np.cos(heading), np.sin(heading)
+        cx, cy = roi.center
+        x0, y0 = world.origin
+        res = world.resolution
+        # World cells of the window around the ROI centre (bar (cx, cy) in world coordinates).
+        ic = np.floor((x + c * cx - s * cy - x0) / res).astype(np.int64)
+        jc = np.floor((y + s * cx + c * cy - y0) / res).astype(np.int64)
+        di, dj = self._window
+        ii, jj = ic[:, None] + di, jc[:, None] + dj
+        ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
+        cells = np.where(ok, jj * nx + ii, 0)
+        pts = self._centers[cells]  # (B, W, 2)
+        dx, dy = pts[..., 0] - x[:, None], pts[..., 1] - y[:, None]
+        bx = dx * c[:, None] + dy * s[:, None]
+        by = dy * c[:, None] - dx * s[:, None]
+        r = np.floor((bx - cx) / roi.pitch + roi.rows / 2.0)
+        q = np.floor((by - cy) / roi.pitch + roi.cols / 2.0)
+        inside = ok & (r >= 0) & (r < roi.rows) & (q >= 0) & (q < roi.cols)
+        # Detections, padded to the most atoms of any reading.
+        A = max((len(sp) for sp in supports), default=0)
+        glob = cells + (idx * N)[:, None]
+        free = inside
+        if A:
+            det = np.zeros((B, A), dtype=np.int64)
+            has = np.zeros((B, A), dtype=bool)
+            for b, sp in enumerate(supports):
+                det[b, : len(sp)] = sp
+                has[b, : len(sp)] = True
+            dbar = self._roi_centers[det]  # (B, A, 2)
+            dbx, dby = dbar[..., 0], dbar[..., 1]
+            # in_shadow: behind a detection and within its bearing cone, seen from the bar.
+            r_p, a_p = np.hypot(bx, by), np.arctan2(by, bx)
+            r_d, a_d = np.hypot(dbx, dby), np.arctan2(dby, dbx)
+            half = (self._obstacle_radius + 0.5 * roi.pitch) / r_d + cfg.shadow_margin
+            behind = r_p[:, :, None] > (r_d + 0.5 * roi.pitch)[:, None, :]
+            close = np.abs(a_p[:, :, None] - a_d[:, None, :]) < half[:, None, :]
+            free = free & ~np.any(behind & close & has[:, None, :], axis=2)
+            # Hit cells: the world cells holding detection centres (distinct per sub-env).
+            wx = dbx * c[:, None] - dby * s[:, None] + x[:, None]
+            wy = dbx * s[:, None] + dby * c[:, None] + y[:, None]
+            hi = np.floor((wx - x0) / res).astype(np.int64)
+            hj = np.floor((wy - y0) / res).astype(np.int64)
+            hit_ok = has & (hi >= 0) & (hi < nx) & (hj >= 0) & (hj < ny)
+            hit = np.unique((hj * nx + hi + (idx * N)[:, None])[hit_ok])
+            self._mark[hit] = True
+            free &= ~self._mark[glob]
+            self._mark[hit] = False
+            lo, views, hits = self.log_odds.reshape(-1), self.views.reshape(-1), self.hits.reshape(-1)
+            lo[hit] += cfg.hit
+            views[hit] += 1
+            hits[hit] += 1
+        lo, views = self.log_odds.reshape(-1), self.views.reshape(-1)
+        free_cells = glob[free]
+        lo[free_cells] += cfg.miss
+        views[free_cells] += 1
+        rows = self.log_odds[idx]
+        np.clip(rows, -cfg.clamp, cfg.clamp, out=rows)
+        self.log_odds[idx] = rows
+
+    def _score(self) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+        """score_map of every sub-env: resolved obstacles (padded) and false-positive cells."""
+        occupied = self.log_odds > self._fusion.occupied
+        resolved = np.any(occupied[:, :, None] & self._near, axis=1)
+        fps = np.count_nonzero(occupied & ~self._near.any(axis=2), axis=1)
+        return resolved, fps.astype(np.int64)
+
+    def _score_into_state(self, idx: NDArray[np.int64]) -> None:
+        resolved, fps = self._score()
+        self._resolved[idx] = resolved[idx]
+        self._false_positives[idx] = fps[idx]
+
+    def _entropy(self) -> NDArray[np.float64]:
+        p = np.clip(1.0 / (1.0 + np.exp(-self.log_odds)), 1e-12, 1 - 1e-12)
+        return -np.sum(p * np.log2(p) + (1 - p) * np.log2(1 - p), axis=1)
+
+    def _mapping_reward(self, stop: NDArray[np.bool_], entropy_before: NDArray[np.float64]) -> NDArray[np.float64]:
+        resolved, fps = self._score()
+        cfg = self.rewards
+        if self._infogain:
+            value = np.where(stop, 0.0, cfg.entropy * (entropy_before - self._entropy()))
+        else:
+            new, lost = resolved & ~self._resolved, self._resolved & ~resolved
+            sh = self._shadowed_at_start
+            gained = cfg.resolve * (new.sum(axis=1) - lost.sum(axis=1)) + cfg.shadowed_bonus * (
+                (new & sh).sum(axis=1) - (lost & sh).sum(axis=1)
+            )
+            value = gained - cfg.false_positive * (fps - self._false_positives)
+            unresolved = (~resolved & self._valid).sum(axis=1)
+            value = np.where(stop, value - cfg.unresolved_at_stop * unresolved, value)
+        self._resolved, self._false_positives = resolved & self._valid, fps
+        return value
+
+    # ------------------------------------------------------------------ observation, info
+    def _observation(self) -> dict[str, NDArray[Any]]:
+        n, ny, nx = self.num_envs, self._ny, self._nx
+        occ = 1.0 / (1.0 + np.exp(-self.log_odds))
+        seen = np.minimum(self.views, 15)
+        if self._as_image:
+            obs: dict[str, NDArray[Any]] = {
+                "occupancy": np.rint(occ * 255.0).astype(np.uint8).reshape(n, 1, ny, nx),
+                "observed": (seen * 17).astype(np.uint8).reshape(n, 1, ny, nx),
+            }
+        else:
+            obs = {"occupancy": occ.astype(np.float32), "observed": (seen / 15.0).astype(np.float32)}
+        x0, y0 = self.world.origin
+        w, h = self.world.width, self.world.height
+        pose = np.array(
+            [
+                [2.0 * (p.x - x0) / w - 1.0, 2.0 * (p.y - y0) / h - 1.0, math.cos(p.heading), math.sin(p.heading)]
+                for p in self._pose
+            ]
+        )
+        obs["pose"] = np.clip(pose.astype(np.float32), -1.0, 1.0)
+        if self._observe_image:
+            obs["image"] = self._image.copy()
+        if self._observe_echoes:
+            obs["echoes"] = self._echoes.copy()
+        return obs
+
+    def _info(self) -> dict[str, Any]:
+        """The single env's info, batched as SyncVectorEnv batches it (``_key`` masks)."""
+        n = self.num_envs
+        valid, res, sh = self._valid, self._resolved, self._shadowed_at_start
+        n_obstacles = valid.sum(axis=1)
+        shadow_masks = np.empty(n, dtype=object)
+        resolved_masks = np.empty(n, dtype=object)
+        for i in range(n):
+            k = int(n_obstacles[i])
+            shadow_masks[i] = tuple(sh[i, :k].tolist())
+            resolved_masks[i] = tuple(res[i, :k].tolist())
+        n_resolved = res.sum(axis=1)
+        info: dict[str, Any] = {
+            "n_obstacles": n_obstacles,
+            "resolved": n_resolved,
+            "shadowed_at_start": sh.sum(axis=1),
+            "shadowed_resolved": (res & sh).sum(axis=1),
+            "false_positives": self._false_positives.copy(),
+            "exact_map": (n_resolved == n_obstacles) & (self._false_positives == 0),
+            "moves": self._moves.copy(),
+            "blocked": self._blocked.copy(),
+            "shadowed_start_mask": shadow_masks,
+            "resolved_mask": resolved_masks,
+            "pose": np.array([[p.x, p.y, p.heading] for p in self._pose]),
+        }
+        mask = np.ones(n, dtype=bool)
+        for key in list(info):
+            info[f"_{key}"] = mask.copy()
+        return info
