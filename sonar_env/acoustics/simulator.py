@@ -116,6 +116,8 @@ class EchoSimulator:
         self.background = self._crosstalk()
         self._channel_cache: dict[int, NDArray[np.int64]] = {}
         self._last_scene: tuple[Scene, NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._slot_cache: tuple[bytes, NDArray[np.int64]] | None = None
+        self._batch_scenes: dict[int, tuple[Scene, NDArray[np.float64], NDArray[np.float64]]] = {}
         self._lo = -float(r.full_scale)
         self._hi = float(r.full_scale - 1)
 
@@ -172,13 +174,16 @@ class EchoSimulator:
             raise ValueError(f"scenes, poses and rngs must have one entry per capture; got {B}, {len(poses)}, {len(rngs)}")
         ch, amp, delay = self._batch_paths(scenes, poses)
         n_ch, n_samples = self.n * self.n, self.rig.n_samples
-        flat = self._synthesize_flat(ch, amp, delay, B * n_ch).reshape(B, n_ch * self.stride)
         bg = self.background.reshape(-1)
         if samples is None:
-            x = flat.reshape(B, n_ch, self.stride)[:, :, :n_samples].reshape(B, -1) + bg
+            flat = self._synthesize_flat(ch, amp, delay, B * n_ch).reshape(B, n_ch, self.stride)
+            x = flat[:, :, :n_samples].reshape(B, -1) + bg
         else:
-            # Gather straight from the padded layout (channel stride n_samples + taps).
-            x = flat[:, samples // n_samples * self.stride + samples % n_samples] + bg[samples]
+            # Bins for the requested samples only (a third of a gated capture): one more
+            # for everything else, which is dropped.
+            slots = self._sample_slots(np.asarray(samples, dtype=np.int64))
+            x = self._synthesize_flat(ch, amp, delay, B * n_ch, slots)
+            x = x.reshape(B, len(samples) + 1)[:, :-1] + bg[samples]
         size = n_ch * n_samples
         if self.rig.noise_lsb > 0 and any(r is not None for r in rngs):
             # gaussian_noise's draws, per capture and in order; looked up where needed only.
@@ -212,17 +217,24 @@ class EchoSimulator:
         K = max((len(s) for s in scenes), default=0)
         if K == 0:
             return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
-        centers = np.empty((B, K, 2))
-        centers[:] = _DUMMY_CENTER  # behind the bar: no directivity, shadows nothing
+        world = np.zeros((B, K, 2))
         radii = np.full((B, K), 0.0125)
         valid = np.zeros((B, K), dtype=bool)
-        for b, (scene, pose) in enumerate(zip(scenes, poses, strict=True)):
-            world, r = self._scene_arrays_nocache(scene)
+        for b, scene in enumerate(scenes):
+            w, r = self._batch_scene_arrays(scene)
             k = len(r)
-            if k:
-                centers[b, :k] = self._to_bar(world, pose)
-                radii[b, :k] = r
-                valid[b, :k] = True
+            world[b, :k] = w
+            radii[b, :k] = r
+            valid[b, :k] = True
+        # _to_bar, vectorised over the batch (the same operations, so the same bits).
+        heading = np.array([p.heading for p in poses])
+        c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+        dx = world[:, :, 0] - np.array([p.x for p in poses])[:, None]
+        dy = world[:, :, 1] - np.array([p.y for p in poses])[:, None]
+        centers = np.empty((B, K, 2))
+        centers[:, :, 0] = dx * c + dy * s
+        centers[:, :, 1] = dy * c - dx * s
+        centers[~valid] = _DUMMY_CENTER  # behind the bar: no directivity, shadows nothing
         geo = self._batch_legs(centers, radii, valid)
         ux, uy, dist = geo["ux"], geo["uy"], geo["dist"]  # (B, n, K)
         cos_bistatic = ux[:, :, None] * ux[:, None] + uy[:, :, None] * uy[:, None]  # (B, n, n, K)
@@ -241,9 +253,17 @@ class EchoSimulator:
         ch = np.repeat(np.arange(B * n_ch), K)
         return ch, amp.ravel(), total.ravel() / self.c
 
-    @staticmethod
-    def _scene_arrays_nocache(scene: Scene) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return scene.centers, scene.radii
+    def _batch_scene_arrays(self, scene: Scene) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        # A batch holds many scenes for many steps: keep their arrays (and the scenes, so
+        # that an id is not reused) until the cache grows past a few batches' worth.
+        cache = self._batch_scenes
+        hit = cache.get(id(scene))
+        if hit is not None and hit[0] is scene:
+            return hit[1], hit[2]
+        if len(cache) >= 4096:
+            cache.clear()
+        cache[id(scene)] = (scene, scene.centers, scene.radii)
+        return cache[id(scene)][1], cache[id(scene)][2]
 
     def _batch_legs(
         self, centers: NDArray[np.float64], radii: NDArray[np.float64], valid: NDArray[np.bool_]
@@ -288,22 +308,47 @@ class EchoSimulator:
         amp: NDArray[np.float64],
         delay: NDArray[np.float64],
         n_channels: int,
+        slots: NDArray[np.int64] | None = None,
     ) -> NDArray[np.float64]:
-        """:meth:`_synthesize` for ``n_channels`` channels, flat (n_channels * stride,)."""
+        """:meth:`_synthesize` for ``n_channels`` channels, flat (n_channels * stride,).
+
+        With ``slots`` (see :meth:`_sample_slots`), each capture's bins are the slots instead.
+        """
         n_samples = self.rig.n_samples
         os_ = self.oversample
+        # Silent paths (padding, late echoes, poles behind the bar) add exact zeros: skip them.
         m = np.rint(delay * (self.rig.sample_rate * os_)).astype(np.int64)
         n0 = -(-m // os_)
+        keep = np.flatnonzero((amp != 0.0) & (n0 < n_samples))
+        ch, amp, m, n0 = ch[keep], amp[keep], m[keep], n0[keep]
         phase = n0 * os_ - m
-        late = n0 >= n_samples
-        if late.any():
-            n0[late] = n_samples
-            amp = amp * ~late
-        start = ch * self.stride + n0
-        index = start[:, None] + self._tap_index
         values = self.table[phase]
         values *= amp[:, None]
-        return np.bincount(index.ravel(), weights=values.ravel(), minlength=n_channels * self.stride)
+        if slots is None:
+            start = ch * self.stride + n0
+            index = start[:, None] + self._tap_index
+            return np.bincount(
+                index.ravel(), weights=values.ravel(), minlength=n_channels * self.stride
+            )
+        n_ch = self.n * self.n
+        capture, local = np.divmod(ch, n_ch)
+        index = slots[(local * self.stride + n0)[:, None] + self._tap_index]
+        index += (capture * (int(slots.max()) + 1))[:, None]
+        return np.bincount(
+            index.ravel(), weights=values.ravel(), minlength=n_channels // n_ch * (int(slots.max()) + 1)
+        )
+
+    def _sample_slots(self, samples: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Bin of every padded-layout position: ``samples`` in order, then one for the rest."""
+        key = samples.tobytes()
+        cached = self._slot_cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        n_samples = self.rig.n_samples
+        slots = np.full(self.n * self.n * self.stride, len(samples), dtype=np.int64)
+        slots[samples // n_samples * self.stride + samples % n_samples] = np.arange(len(samples))
+        self._slot_cache = (key, slots)
+        return slots
 
     def expected(self, scene: Scene, pose: Pose) -> NDArray[np.float64]:
         """The noise-free echoes before crosstalk and the ADC, shape (n_tx, n_rx, n_samples)."""

@@ -1,9 +1,9 @@
-"""SonarMapping as a natively batched vector env: one acquisition, one solve, one fusion per step."""
+"""SonarMapping as a natively batched vector env: one acquisition, solve and fusion per step."""
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -23,7 +23,8 @@ BATCHED_SOLVERS = ("omp", "ols")
 
 
 class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], NDArray[Any]]):
-    """
+    """``num_envs`` SonarMapping envs stepped as one batch.
+
     ## Description
 
     ``num_envs`` copies of :class:`~sonar_env.envs.sonar_mapping.SonarMappingEnv` stepped
@@ -77,17 +78,30 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     * v0: initial version.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": [],
+    }
 
-    def __init__(self, num_envs: int, *, max_episode_steps: int | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, num_envs: int, *, max_episode_steps: int | None = None, **kwargs: Any
+    ) -> None:
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if max_episode_steps is not None and (int(max_episode_steps) != max_episode_steps or max_episode_steps < 1):
-            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
+        if max_episode_steps is not None and (
+            int(max_episode_steps) != max_episode_steps or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}"
+            )
         if kwargs.get("render_mode") is not None:
-            raise ValueError("BatchedSonarMappingEnv does not render: use vectorization_mode='sync' to render")
+            raise ValueError(
+                "BatchedSonarMappingEnv does not render: use vectorization_mode='sync' to render"
+            )
         if kwargs.get("backend") is not None:
-            raise ValueError("BatchedSonarMappingEnv simulates its captures: a backend needs vectorization_mode='sync'")
+            raise ValueError(
+                "BatchedSonarMappingEnv simulates its captures: a backend needs vectorization_mode='sync'"
+            )
         if kwargs.get("solver", "omp") not in BATCHED_SOLVERS:
             raise ValueError(
                 f"BatchedSonarMappingEnv solves with {BATCHED_SOLVERS}, got solver={kwargs['solver']!r}: "
@@ -128,7 +142,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._elapsed = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
         self._image = np.zeros((n, self.roi.n_cells), dtype=np.float32)
-        self._echoes = np.zeros((n, first.rig.n_tx * first.rig.n_rx * first.rig.n_samples), dtype=np.float32)
+        self._echoes = np.zeros(
+            (n, first.rig.n_tx * first.rig.n_rx * first.rig.n_samples), dtype=np.float32
+        )
         self._last_label: tuple[Scene, Pose, NDArray[np.bool_]] | None = None
 
     # ------------------------------------------------------------------ setup
@@ -146,7 +162,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             # simulated, noised, rounded and transformed (a third of the capture).
             d = H.decimation
             blocks = np.flatnonzero(self._gate)
-            self._samples: NDArray[np.int64] | None = (blocks[:, None] * d + np.arange(d)).reshape(-1)
+            self._samples: NDArray[np.int64] | None = (blocks[:, None] * d + np.arange(d)).reshape(
+                -1
+            )
             real, _, phase = _polyphase(H.n_samples, H.sample_rate, float(H.carrier_hz), d)  # type: ignore[arg-type]
             block_phase = None if phase is None else phase[blocks % (H.n_samples // d)]
             self._baseband = (d, real, block_phase)
@@ -169,6 +187,8 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self.views = np.zeros((n, self._n_cells), dtype=np.int32)
         self.hits = np.zeros((n, self._n_cells), dtype=np.int32)
         self._mark = np.zeros(n * self._n_cells, dtype=bool)
+        self._near_any = np.zeros((n, self._n_cells), dtype=bool)
+        self._no_cell = n * self._n_cells  # index of a padding cell past the last map
         # A fixed window of world cells around the ROI centre's cell covers the footprint at
         # any heading: the half-diagonal of the ROI plus a cell either side.
         half = math.hypot(roi.rows * roi.pitch, roi.cols * roi.pitch) / 2.0
@@ -192,8 +212,20 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._valid = pad(getattr(self, "_valid", None), *grow)
         self._resolved = pad(getattr(self, "_resolved", None), *grow)
         self._shadowed_at_start = pad(getattr(self, "_shadowed_at_start", None), *grow)
-        self._near = pad(getattr(self, "_near", None), (n, self._n_cells, k))
+        obstacles = getattr(self, "_obstacles", np.zeros((n, 0, 2)))
+        self._obstacles = np.zeros((n, k, 2))
+        self._obstacles[:, :old] = obstacles
+        cells = getattr(self, "_near_cells", np.zeros((n, 0, 1), dtype=np.int64))
+        self._near_cells = np.full((n, k, cells.shape[2]), self._no_cell, dtype=np.int64)
+        self._near_cells[:, :old] = cells
         self._k = k
+
+    def _alloc_near(self, m: int) -> None:
+        """Room for ``m`` cells within tolerance of one obstacle (grown when needed)."""
+        cells = self._near_cells
+        if m > cells.shape[2]:
+            self._near_cells = np.full((*cells.shape[:2], m), self._no_cell, dtype=np.int64)
+            self._near_cells[:, :, : cells.shape[2]] = cells
 
     def _labeller(self, scene: Scene, pose: Pose) -> NDArray[np.bool_]:
         # The generator labels its accepted scene from the start pose; reset needs the same
@@ -215,7 +247,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         else:
             seeds = list(seed)
             if len(seeds) != n:
-                raise ValueError(f"seed as a list needs one seed per sub-env ({n}), got {len(seeds)}")
+                raise ValueError(
+                    f"seed as a list needs one seed per sub-env ({n}), got {len(seeds)}"
+                )
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if mask is None:
@@ -233,13 +267,23 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
 
     def step(
         self, actions: NDArray[Any]
-    ) -> tuple[dict[str, NDArray[Any]], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+    ) -> tuple[
+        dict[str, NDArray[Any]],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
         """Step every sub-env; those whose episode ended last step are reset instead."""
         actions = np.asarray(actions)
         n = self.num_envs
         if actions.shape[:1] != (n,):
-            raise ValueError(f"actions must have a leading axis of num_envs={n}, got shape {actions.shape}")
-        if self._discrete and not np.all((actions >= 0) & (actions < len(Action)) & (actions == np.rint(actions))):
+            raise ValueError(
+                f"actions must have a leading axis of num_envs={n}, got shape {actions.shape}"
+            )
+        if self._discrete and not np.all(
+            (actions >= 0) & (actions < len(Action)) & (actions == np.rint(actions))
+        ):
             raise ValueError(f"actions must be integers in [0, {len(Action) - 1}], got {actions!r}")
         resetting = self._autoreset.copy()
         stop = np.zeros(n, dtype=bool)
@@ -247,11 +291,17 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             stop = (actions == Action.STOP) & ~resetting
         cost = np.zeros(n)
         entropy_before = self._entropy() if self._infogain else np.zeros(n)
+        movers, targets, reached = [], [], []
         for i in range(n):
             if resetting[i]:
                 self._begin_episode(i, {})
             elif not stop[i]:
-                cost[i] = self._move(i, actions[i])
+                target, pose = self._motion(i, actions[i])
+                movers.append(i)
+                targets.append(target)
+                reached.append(pose)
+        if movers:
+            self._move(np.asarray(movers), targets, reached, cost)
         acquiring = np.flatnonzero(~stop)
         self._acquire_and_fuse(acquiring)
         stepped = ~resetting
@@ -280,19 +330,27 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         env = self.envs[i]
         unknown = set(options) - {"scene", "pose"}
         if unknown:
-            raise ValueError(f"reset options are 'scene', 'pose' and 'reset_mask'; unknown: {sorted(unknown)}")
+            raise ValueError(
+                f"reset options are 'scene', 'pose' and 'reset_mask'; unknown: {sorted(unknown)}"
+            )
         self._last_label = None
         if "scene" in options:
             scene = options["scene"]
             if not isinstance(scene, Scene):
-                raise ValueError(f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}")
-            scenario = Scenario(scene, options.get("pose") or env.generator.start_pose(env.np_random))
+                raise ValueError(
+                    f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}"
+                )
+            scenario = Scenario(
+                scene, options.get("pose") or env.generator.start_pose(env.np_random)
+            )
         else:
             scenario = env.generator.sample(env.np_random)
             if "pose" in options:
                 scenario = Scenario(scenario.scene, options["pose"])
         if not isinstance(scenario.start, Pose):
-            raise ValueError(f"options['pose'] must be a sonar_env.Pose, got {type(scenario.start).__name__}")
+            raise ValueError(
+                f"options['pose'] must be a sonar_env.Pose, got {type(scenario.start).__name__}"
+            )
         scene, start = scenario.scene, scenario.start
         self._scenes[i] = scene
         self._pose[i] = self._true_pose[i] = start
@@ -311,17 +369,27 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._shadowed_at_start[i] = False
         self._shadowed_at_start[i, :k] = shadowed
         self._resolved[i] = False
-        self._near[i] = False
+        self._near_any[i] = False
+        self._near_cells[i] = self._no_cell
         if k:
-            d = np.linalg.norm(self._centers[:, None, :] - scene.centers[None, :, :], axis=-1)
-            self._near[i, :, :k] = d <= env.resolve_tolerance
+            # score_map's distances, once per episode: which cells count for which obstacle.
+            centers = scene.centers
+            self._obstacles[i, :k] = centers
+            d = np.linalg.norm(self._centers[:, None, :] - centers[None, :, :], axis=-1)
+            near = d <= env.resolve_tolerance
+            self._near_any[i] = near.any(axis=1)
+            counts = near.sum(axis=0)
+            self._alloc_near(int(counts.max()))
+            for j in range(k):
+                cells = np.flatnonzero(near[:, j]) + i * self._n_cells
+                self._near_cells[i, j, : len(cells)] = cells
         self._false_positives[i] = 0
         self._moves[i] = 0
         self._blocked[i] = False
         self._elapsed[i] = 0
 
-    def _move(self, i: int, action: Any) -> float:
-        """SonarMappingEnv.step's motion; returns its motion cost."""
+    def _motion(self, i: int, action: Any) -> tuple[Pose, Pose]:
+        """SonarMappingEnv.step's commanded pose and the pose truly reached."""
         env = self.envs[i]
         pose, true_pose = self._pose[i], self._true_pose[i]
         if self._discrete:
@@ -333,12 +401,31 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             dx, dy = pose.to_bar([target.x, target.y])
             dh = target.heading - pose.heading
             reached = env.robot.execute(true_pose.compose(float(dx), float(dy), dh), env.np_random)
-        blocked = not env.robot.allowed(reached, self._scenes[i], self.world)
-        self._blocked[i] = blocked
-        if not blocked and target != pose:
-            self._true_pose[i], self._pose[i] = reached, target
-            self._moves[i] += 1
-        return motion_cost(pose, self._pose[i])
+        return target, reached
+
+    def _move(
+        self,
+        idx: NDArray[np.int64],
+        targets: list[Pose],
+        reached: list[Pose],
+        cost: NDArray[np.float64],
+    ) -> None:
+        """Robot.allowed for the movers at once, then the moves that are allowed."""
+        motion = self.envs[0].robot.config
+        x = np.array([p.x for p in reached])
+        y = np.array([p.y for p in reached])
+        inside = self.world.contains(np.stack([x, y], axis=-1), motion.workspace_margin)
+        obstacles = self._obstacles[idx]
+        d = np.hypot(obstacles[:, :, 0] - x[:, None], obstacles[:, :, 1] - y[:, None])
+        clear = np.all((d >= motion.min_obstacle_distance) | ~self._valid[idx], axis=1)
+        blocked = ~(inside & clear)
+        self._blocked[idx] = blocked
+        for j, i in enumerate(idx.tolist()):
+            before, target = self._pose[i], targets[j]
+            if not blocked[j] and target != before:
+                self._true_pose[i], self._pose[i] = reached[j], target
+                self._moves[i] += 1
+            cost[i] = motion_cost(before, self._pose[i])
 
     # ------------------------------------------------------------------ batched hot path
     def _acquire_and_fuse(self, idx: NDArray[np.int64]) -> None:
@@ -426,7 +513,11 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             self._mark[hit] = True
             free &= ~self._mark[glob]
             self._mark[hit] = False
-            lo, views, hits = self.log_odds.reshape(-1), self.views.reshape(-1), self.hits.reshape(-1)
+            lo, views, hits = (
+                self.log_odds.reshape(-1),
+                self.views.reshape(-1),
+                self.hits.reshape(-1),
+            )
             lo[hit] += cfg.hit
             views[hit] += 1
             hits[hit] += 1
@@ -441,8 +532,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     def _score(self) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
         """score_map of every sub-env: resolved obstacles (padded) and false-positive cells."""
         occupied = self.log_odds > self._fusion.occupied
-        resolved = np.any(occupied[:, :, None] & self._near, axis=1)
-        fps = np.count_nonzero(occupied & ~self._near.any(axis=2), axis=1)
+        flat = np.append(occupied.reshape(-1), False)  # the padding cell is never occupied
+        resolved = flat[self._near_cells].any(axis=2)
+        fps = np.count_nonzero(occupied & ~self._near_any, axis=1)
         return resolved, fps.astype(np.int64)
 
     def _score_into_state(self, idx: NDArray[np.int64]) -> None:
@@ -454,7 +546,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         p = np.clip(1.0 / (1.0 + np.exp(-self.log_odds)), 1e-12, 1 - 1e-12)
         return -np.sum(p * np.log2(p) + (1 - p) * np.log2(1 - p), axis=1)
 
-    def _mapping_reward(self, stop: NDArray[np.bool_], entropy_before: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _mapping_reward(
+        self, stop: NDArray[np.bool_], entropy_before: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         resolved, fps = self._score()
         cfg = self.rewards
         if self._infogain:
@@ -482,12 +576,20 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
                 "observed": (seen * 17).astype(np.uint8).reshape(n, 1, ny, nx),
             }
         else:
-            obs = {"occupancy": occ.astype(np.float32), "observed": (seen / 15.0).astype(np.float32)}
+            obs = {
+                "occupancy": occ.astype(np.float32),
+                "observed": (seen / 15.0).astype(np.float32),
+            }
         x0, y0 = self.world.origin
         w, h = self.world.width, self.world.height
         pose = np.array(
             [
-                [2.0 * (p.x - x0) / w - 1.0, 2.0 * (p.y - y0) / h - 1.0, math.cos(p.heading), math.sin(p.heading)]
+                [
+                    2.0 * (p.x - x0) / w - 1.0,
+                    2.0 * (p.y - y0) / h - 1.0,
+                    math.cos(p.heading),
+                    math.sin(p.heading),
+                ]
                 for p in self._pose
             ]
         )
