@@ -22,10 +22,11 @@ class MapFeatures(BaseFeaturesExtractor):
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, features_dim: int = 128) -> None:
-        pose_dim = int(observation_space["pose"].shape[0])
+        pose_dim = int(_shape(observation_space["pose"])[0])
         super().__init__(observation_space, features_dim + pose_dim)
-        shape = observation_space["occupancy"].shape
+        shape = _shape(observation_space["occupancy"])
         self.image = len(shape) == 3
+        self.cnn: nn.Module
         if self.image:
             # Stride 2 from the first layer: a cell (2.5 cm) is still resolved by the 5x5
             # kernels, and the network stays cheap enough for PPO on two CPU cores.
@@ -47,3 +48,9 @@ class MapFeatures(BaseFeaturesExtractor):
         """Features of a batch of observations (images already scaled to [0, 1] by SB3)."""
         maps = torch.cat([obs["occupancy"], obs["observed"]], dim=1)
         return torch.cat([self.head(self.cnn(maps)), obs["pose"]], dim=1)
+
+
+def _shape(space: gym.Space) -> tuple[int, ...]:
+    if space.shape is None:
+        raise ValueError(f"MapFeatures needs Box observations with a shape, got {space}")
+    return tuple(space.shape)

@@ -46,7 +46,9 @@ def make_vec_env(n_envs: int, seed: int, env_kwargs: dict[str, Any], kind: str =
     from sonar_env.envs import ENV_ID, register_envs
 
     register_envs()
-    cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[kind]
+    if kind not in ("dummy", "subproc"):
+        raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {kind!r}")
+    cls: type[DummyVecEnv] | type[SubprocVecEnv] = DummyVecEnv if kind == "dummy" else SubprocVecEnv
     return sb3_make_vec_env(
         ENV_ID, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls
     )
@@ -64,7 +66,7 @@ def build_model(algo: str, env: Any, cfg: dict[str, Any], out: Path, seed: int) 
         "features_extractor_kwargs": {"features_dim": int(pol.get("features_dim", 128))},
         "net_arch": list(pol.get("net_arch", [128, 128])),
     }
-    cls = {"ppo": PPO, "dqn": DQN}[algo]
+    cls: type[PPO] | type[DQN] = DQN if algo == "dqn" else PPO
     return cls(
         "MultiInputPolicy",
         env,
@@ -83,7 +85,7 @@ def load_model(path: Path, env: Any = None) -> Any:
 
     meta = path.with_suffix(".json")
     algo = json.loads(meta.read_text()).get("algo", "ppo") if meta.exists() else "ppo"
-    cls = {"ppo": PPO, "dqn": DQN}[algo]
+    cls: type[PPO] | type[DQN] = DQN if algo == "dqn" else PPO
     return cls.load(path, env=env, device="cpu")
 
 

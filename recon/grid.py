@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -89,6 +90,7 @@ class RoiGrid:
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, object]) -> RoiGrid:
+    def from_dict(cls, d: dict[str, Any]) -> RoiGrid:
         """Inverse of :meth:`to_dict`."""
-        return cls(int(d["rows"]), int(d["cols"]), float(d["pitch"]), tuple(d["center"]))  # type: ignore[arg-type]
+        cx, cy = d["center"]
+        return cls(int(d["rows"]), int(d["cols"]), float(d["pitch"]), (float(cx), float(cy)))

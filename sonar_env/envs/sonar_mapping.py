@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import gymnasium as gym
 import numpy as np
@@ -262,7 +262,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         if observe_echoes:
             n = self.rig.n_tx * self.rig.n_rx * self.rig.n_samples
             obs_spaces["echoes"] = spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
-        self.observation_space = spaces.Dict(obs_spaces)
+        self.observation_space = cast(
+            spaces.Space[dict[str, NDArray[Any]]], spaces.Dict(obs_spaces)
+        )
 
         self.scene = Scene()
         self.pose = Pose()  # believed pose (odometry)
@@ -458,7 +460,7 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             raw = reading.acquisition.echoes.reshape(-1) if reading is not None else 0.0
             obs["echoes"] = np.clip(
                 np.asarray(raw, dtype=np.float32) / full_scale, -1.0, 1.0
-            ) * np.ones(self.observation_space["echoes"].shape, dtype=np.float32)
+            ) * np.ones(self.rig.n_tx * self.rig.n_rx * self.rig.n_samples, dtype=np.float32)
         return obs
 
     def _info(self) -> dict[str, Any]:
