@@ -171,7 +171,10 @@ class EchoSimulator:
         """
         B = len(scenes)
         if not (len(poses) == len(rngs) == B):
-            raise ValueError(f"scenes, poses and rngs must have one entry per capture; got {B}, {len(poses)}, {len(rngs)}")
+            raise ValueError(
+                "scenes, poses and rngs must have one entry per capture; "
+                f"got {B}, {len(poses)}, {len(rngs)}"
+            )
         ch, amp, delay = self._batch_paths(scenes, poses)
         n_ch, n_samples = self.n * self.n, self.rig.n_samples
         bg = self.background.reshape(-1)
@@ -213,7 +216,8 @@ class EchoSimulator:
             # Walls and second order: scene by scene (still one synthesis for the batch).
             parts = [self.paths(s, p) for s, p in zip(scenes, poses, strict=True)]
             ch = np.concatenate([c + b * n_ch for b, (c, _, _) in enumerate(parts)])
-            return ch, np.concatenate([a for _, a, _ in parts]), np.concatenate([d for _, _, d in parts])
+            amp = np.concatenate([a for _, a, _ in parts])
+            return ch, amp, np.concatenate([d for _, _, d in parts])
         K = max((len(s) for s in scenes), default=0)
         if K == 0:
             return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
@@ -332,10 +336,11 @@ class EchoSimulator:
             )
         n_ch = self.n * self.n
         capture, local = np.divmod(ch, n_ch)
+        per_capture = int(slots.max()) + 1
         index = slots[(local * self.stride + n0)[:, None] + self._tap_index]
-        index += (capture * (int(slots.max()) + 1))[:, None]
+        index += (capture * per_capture)[:, None]
         return np.bincount(
-            index.ravel(), weights=values.ravel(), minlength=n_channels // n_ch * (int(slots.max()) + 1)
+            index.ravel(), weights=values.ravel(), minlength=n_channels // n_ch * per_capture
         )
 
     def _sample_slots(self, samples: NDArray[np.int64]) -> NDArray[np.int64]:

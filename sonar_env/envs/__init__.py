@@ -17,6 +17,7 @@ def register_envs() -> None:
     gym.register(
         id=ENV_ID,
         entry_point="sonar_env.envs.sonar_mapping:SonarMappingEnv",
+        vector_entry_point="sonar_env.envs.batched:BatchedSonarMappingEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
     )
 

@@ -100,11 +100,13 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             )
         if kwargs.get("backend") is not None:
             raise ValueError(
-                "BatchedSonarMappingEnv simulates its captures: a backend needs vectorization_mode='sync'"
+                "BatchedSonarMappingEnv simulates its captures: "
+                "a backend needs vectorization_mode='sync'"
             )
         if kwargs.get("solver", "omp") not in BATCHED_SOLVERS:
             raise ValueError(
-                f"BatchedSonarMappingEnv solves with {BATCHED_SOLVERS}, got solver={kwargs['solver']!r}: "
+                f"BatchedSonarMappingEnv solves with {BATCHED_SOLVERS}, "
+                f"got solver={kwargs['solver']!r}: "
                 "use vectorization_mode='sync' for the image solvers"
             )
         kwargs.pop("render_mode", None)
