@@ -12,6 +12,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from recon.baseband import _polyphase
+from sonar_env.acoustics.simulator import _cached
 from sonar_env.envs.sonar_mapping import SonarMappingEnv
 from sonar_env.geometry import Pose
 from sonar_env.robot import Action, motion_cost
@@ -127,6 +128,8 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._observe_echoes = first.observe_echoes
         self.world, self.roi, self.rewards = first.world, first.roi, first.rewards
         self._simulator = first.backend.simulator  # type: ignore[attr-defined]
+        # SonarMappingEnv._shadowed's simulator, without its per-call cache look-up.
+        self._occlusion = _cached(first.rig, first.medium, True, False).occlusion
         for env in self.envs:
             env.generator.shadowed = self._labeller
 
@@ -232,7 +235,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     def _labeller(self, scene: Scene, pose: Pose) -> NDArray[np.bool_]:
         # The generator labels its accepted scene from the start pose; reset needs the same
         # labels, so keep the last ones instead of computing them twice.
-        shadowed = self.envs[0]._shadowed(scene, pose)
+        shadowed = (
+            self._occlusion(scene, pose).shadowed.astype(bool) if len(scene) else np.zeros(0, bool)
+        )
         self._last_label = (scene, pose, shadowed)
         return shadowed
 
@@ -360,7 +365,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         if last is not None and last[0] is scene and last[1] == start:
             shadowed = last[2]
         else:
-            shadowed = env._shadowed(scene, start)
+            shadowed = self._labeller(scene, start)
         k = len(scene)
         self._alloc_obstacles(k)
         self.log_odds[i] = 0.0
@@ -486,11 +491,15 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         r = np.floor((bx - cx) / roi.pitch + roi.rows / 2.0)
         q = np.floor((by - cy) / roi.pitch + roi.cols / 2.0)
         inside = ok & (r >= 0) & (r < roi.rows) & (q >= 0) & (q < roi.cols)
-        # Detections, padded to the most atoms of any reading.
+        # The footprint as flat lists: sub-env row and map-wide cell index of each cell.
+        row, col = np.nonzero(inside)
+        cells = cells[row, col] + idx[row] * N
+        bx, by = bx[row, col], by[row, col]
+        free = np.ones(len(cells), dtype=bool)
+        lo, views = self.log_odds.reshape(-1), self.views.reshape(-1)
         A = max((len(sp) for sp in supports), default=0)
-        glob = cells + (idx * N)[:, None]
-        free = inside
         if A:
+            # Detections, padded to the most atoms of any reading.
             det = np.zeros((B, A), dtype=np.int64)
             has = np.zeros((B, A), dtype=bool)
             for b, sp in enumerate(supports):
@@ -502,9 +511,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             r_p, a_p = np.hypot(bx, by), np.arctan2(by, bx)
             r_d, a_d = np.hypot(dbx, dby), np.arctan2(dby, dbx)
             half = (self._obstacle_radius + 0.5 * roi.pitch) / r_d + cfg.shadow_margin
-            behind = r_p[:, :, None] > (r_d + 0.5 * roi.pitch)[:, None, :]
-            close = np.abs(a_p[:, :, None] - a_d[:, None, :]) < half[:, None, :]
-            free = free & ~np.any(behind & close & has[:, None, :], axis=2)
+            behind = r_p[:, None] > (r_d + 0.5 * roi.pitch)[row]
+            close = np.abs(a_p[:, None] - a_d[row]) < half[row]
+            free = ~np.any(behind & close & has[row], axis=1)
             # Hit cells: the world cells holding detection centres (distinct per sub-env).
             wx = dbx * c[:, None] - dby * s[:, None] + x[:, None]
             wy = dbx * s[:, None] + dby * c[:, None] + y[:, None]
@@ -513,23 +522,16 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             hit_ok = has & (hi >= 0) & (hi < nx) & (hj >= 0) & (hj < ny)
             hit = np.unique((hj * nx + hi + (idx * N)[:, None])[hit_ok])
             self._mark[hit] = True
-            free &= ~self._mark[glob]
+            free &= ~self._mark[cells]
             self._mark[hit] = False
-            lo, views, hits = (
-                self.log_odds.reshape(-1),
-                self.views.reshape(-1),
-                self.hits.reshape(-1),
-            )
             lo[hit] += cfg.hit
             views[hit] += 1
-            hits[hit] += 1
-        lo, views = self.log_odds.reshape(-1), self.views.reshape(-1)
-        free_cells = glob[free]
+            self.hits.reshape(-1)[hit] += 1
+        free_cells = cells[free]
         lo[free_cells] += cfg.miss
         views[free_cells] += 1
-        rows = self.log_odds[idx]
-        np.clip(rows, -cfg.clamp, cfg.clamp, out=rows)
-        self.log_odds[idx] = rows
+        # Cells of the other sub-envs are within the clamp already: clipping leaves them.
+        np.clip(self.log_odds, -cfg.clamp, cfg.clamp, out=self.log_odds)
 
     def _score(self) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
         """score_map of every sub-env: resolved obstacles (padded) and false-positive cells."""
