@@ -116,7 +116,9 @@ class EchoSimulator:
         self.background = self._crosstalk()
         self._channel_cache: dict[int, NDArray[np.int64]] = {}
         self._last_scene: tuple[Scene, NDArray[np.float64], NDArray[np.float64]] | None = None
-        self._slot_cache: tuple[bytes, NDArray[np.int64]] | None = None
+        self._window_cache: (
+            tuple[bytes, tuple[NDArray[np.int64], int, NDArray[np.int64]]] | None
+        ) = None
         self._batch_scenes: dict[int, tuple[Scene, NDArray[np.float64], NDArray[np.float64]]] = {}
         self._lo = -float(r.full_scale)
         self._hi = float(r.full_scale - 1)
@@ -182,21 +184,21 @@ class EchoSimulator:
             flat = self._synthesize_flat(ch, amp, delay, B * n_ch).reshape(B, n_ch, self.stride)
             x = flat[:, :, :n_samples].reshape(B, -1) + bg
         else:
-            # Bins for the requested samples only (a third of a gated capture): one more
-            # for everything else, which is dropped.
-            slots = self._sample_slots(np.asarray(samples, dtype=np.int64))
-            x = self._synthesize_flat(ch, amp, delay, B * n_ch, slots)
-            x = x.reshape(B, len(samples) + 1)[:, :-1] + bg[samples]
+            # Bins for each channel's window of requested samples only (a third of a gated
+            # capture), widened by the pulse length so that no echo wraps into another.
+            window = self._sample_window(np.asarray(samples, dtype=np.int64))
+            flat = self._synthesize_flat(ch, amp, delay, B * n_ch, window)
+            x = flat.reshape(B, -1)[:, window[2]] + bg[samples]
         size = n_ch * n_samples
         if self.rig.noise_lsb > 0 and any(r is not None for r in rngs):
             # gaussian_noise's draws, per capture and in order; looked up where needed only.
-            raw = np.zeros((B, size), dtype=np.uint16)
             n_raw = -(-size // 4)
+            picked = np.zeros(x.shape, dtype=np.uint16)
+            pick = slice(0, size) if samples is None else samples
             for b, rng in enumerate(rngs):
                 if rng is not None:
-                    raw[b] = rng.bit_generator.random_raw(n_raw).view(np.uint16)[:size]
+                    picked[b] = rng.bit_generator.random_raw(n_raw).view(np.uint16)[pick]
             noisy = np.array([r is not None for r in rngs])
-            picked = raw if samples is None else raw[:, samples]
             noise = np.take(_normal_table(), picked)
             noise *= np.float32(self.rig.noise_lsb)
             if noisy.all():
@@ -312,48 +314,59 @@ class EchoSimulator:
         amp: NDArray[np.float64],
         delay: NDArray[np.float64],
         n_channels: int,
-        slots: NDArray[np.int64] | None = None,
+        window: tuple[NDArray[np.int64], int, NDArray[np.int64]] | None = None,
     ) -> NDArray[np.float64]:
         """:meth:`_synthesize` for ``n_channels`` channels, flat (n_channels * stride,).
 
-        With ``slots`` (see :meth:`_sample_slots`), each capture's bins are the slots instead.
+        With a ``window`` (see :meth:`_sample_window`), each channel's bins are the window's.
         """
         n_samples = self.rig.n_samples
         os_ = self.oversample
         # Silent paths (padding, late echoes, poles behind the bar) add exact zeros: skip them.
         m = np.rint(delay * (self.rig.sample_rate * os_)).astype(np.int64)
         n0 = -(-m // os_)
-        keep = np.flatnonzero((amp != 0.0) & (n0 < n_samples))
-        ch, amp, m, n0 = ch[keep], amp[keep], m[keep], n0[keep]
-        phase = n0 * os_ - m
-        values = self.table[phase]
-        values *= amp[:, None]
-        if slots is None:
-            start = ch * self.stride + n0
-            index = start[:, None] + self._tap_index
-            return np.bincount(
-                index.ravel(), weights=values.ravel(), minlength=n_channels * self.stride
-            )
-        n_ch = self.n * self.n
-        capture, local = np.divmod(ch, n_ch)
-        per_capture = int(slots.max()) + 1
-        index = slots[(local * self.stride + n0)[:, None] + self._tap_index]
-        index += (capture * per_capture)[:, None]
-        return np.bincount(
-            index.ravel(), weights=values.ravel(), minlength=n_channels // n_ch * per_capture
-        )
+        audible = (amp != 0.0) & (n0 < n_samples)
+        if window is None:
+            length = self.stride
+            start = ch * length + n0
+        else:
+            # Echoes that start in a channel's window; the others miss every kept sample.
+            first, length, _ = window
+            offset = n0 - first[ch % (self.n * self.n)]
+            audible &= (offset >= 0) & (offset <= length - self.taps)
+            start = ch * length + offset
+        keep = np.flatnonzero(audible)
+        values = self.table[n0[keep] * os_ - m[keep]]
+        values *= amp[keep, None]
+        index = start[keep, None] + self._tap_index
+        return np.bincount(index.ravel(), weights=values.ravel(), minlength=n_channels * length)
 
-    def _sample_slots(self, samples: NDArray[np.int64]) -> NDArray[np.int64]:
-        """Bin of every padded-layout position: ``samples`` in order, then one for the rest."""
+    def _sample_window(
+        self, samples: NDArray[np.int64]
+    ) -> tuple[NDArray[np.int64], int, NDArray[np.int64]]:
+        """Per-channel bins covering ``samples``: (first start kept, bins per channel, where).
+
+        A channel's bins run from ``taps - 1`` before its first requested sample to its last
+        one, so every echo start ``n0`` in ``[start, start + length - taps]`` lands inside
+        and any other echo misses every requested sample. ``where`` indexes the requested
+        samples in a capture's ``(n_channels, length)`` bins.
+        """
         key = samples.tobytes()
-        cached = self._slot_cache
+        cached = self._window_cache
         if cached is not None and cached[0] == key:
             return cached[1]
-        n_samples = self.rig.n_samples
-        slots = np.full(self.n * self.n * self.stride, len(samples), dtype=np.int64)
-        slots[samples // n_samples * self.stride + samples % n_samples] = np.arange(len(samples))
-        self._slot_cache = (key, slots)
-        return slots
+        n_ch, n_samples = self.n * self.n, self.rig.n_samples
+        channel, t = np.divmod(samples, n_samples)
+        first = np.full(n_ch, n_samples, dtype=np.int64)
+        last = np.full(n_ch, -1, dtype=np.int64)
+        np.minimum.at(first, channel, t)
+        np.maximum.at(last, channel, t)
+        start = first - (self.taps - 1)
+        length = int(np.max(last - start, initial=0)) + self.taps
+        where = channel * length + (t - start[channel])
+        window = (start, length, where)
+        self._window_cache = (key, window)
+        return window
 
     def expected(self, scene: Scene, pose: Pose) -> NDArray[np.float64]:
         """The noise-free echoes before crosstalk and the ADC, shape (n_tx, n_rx, n_samples)."""

@@ -194,6 +194,10 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._mark = np.zeros(n * self._n_cells, dtype=bool)
         self._near_any = np.zeros((n, self._n_cells), dtype=bool)
         self._no_cell = n * self._n_cells  # index of a padding cell past the last map
+        # Cells around an obstacle's cell that can lie within the resolve tolerance.
+        m = math.ceil(env.resolve_tolerance / world.resolution) + 1
+        dj, di = np.meshgrid(np.arange(-m, m + 1), np.arange(-m, m + 1), indexing="ij")
+        self._near_window = (di.reshape(-1), dj.reshape(-1))
         # A fixed window of world cells around the ROI centre's cell covers the footprint at
         # any heading: the half-diagonal of the ROI plus a cell either side.
         half = math.hypot(roi.rows * roi.pitch, roi.cols * roi.pitch) / 2.0
@@ -379,17 +383,22 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._near_any[i] = False
         self._near_cells[i] = self._no_cell
         if k:
-            # score_map's distances, once per episode: which cells count for which obstacle.
+            # score_map's distances, once per episode and only near each obstacle: which
+            # cells count for which obstacle.
             centers = scene.centers
             self._obstacles[i, :k] = centers
-            d = np.linalg.norm(self._centers[:, None, :] - centers[None, :, :], axis=-1)
-            near = d <= env.resolve_tolerance
-            self._near_any[i] = near.any(axis=1)
-            counts = near.sum(axis=0)
-            self._alloc_near(int(counts.max()))
+            ij = np.floor((centers - self.world.origin) / self.world.resolution).astype(np.int64)
+            di, dj = self._near_window
+            ii, jj = ij[:, 0, None] + di, ij[:, 1, None] + dj  # (k, w)
+            ok = (ii >= 0) & (ii < self._nx) & (jj >= 0) & (jj < self._ny)
+            cells = np.where(ok, jj * self._nx + ii, 0)
+            d = np.linalg.norm(self._centers[cells] - centers[:, None, :], axis=-1)
+            near = ok & (d <= env.resolve_tolerance)
+            self._alloc_near(int(near.sum(axis=1).max()))
+            self._near_any[i, cells[near]] = True
             for j in range(k):
-                cells = np.flatnonzero(near[:, j]) + i * self._n_cells
-                self._near_cells[i, j, : len(cells)] = cells
+                hit = cells[j, near[j]] + i * self._n_cells
+                self._near_cells[i, j, : len(hit)] = hit
         self._false_positives[i] = 0
         self._moves[i] = 0
         self._blocked[i] = False
