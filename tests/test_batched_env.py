@@ -183,3 +183,31 @@ def test_rejects_bad_actions():
     with pytest.raises(ValueError, match="num_envs"):
         env.step(np.array([1, 1, 1]))
     env.close()
+
+
+def test_acquire_batch_matches_acquire_and_leaves_the_same_rng_state():
+    from sonar_env.acoustics.simulator import EchoSimulator
+
+    sim = EchoSimulator()
+    env = BatchedSonarMappingEnv(1)
+    scenes, poses = [], []
+    for seed in range(6):
+        env.reset(seed=seed)
+        scenes.append(env._scenes[0])
+        poses.append(env._true_pose[0])
+    scenes.append(Scene())  # an empty scene pads like any other
+    poses.append(Pose(0.1, 0.5, 0.2))
+    env.close()
+    one = [np.random.default_rng(s) for s in range(len(scenes))]
+    many = [np.random.default_rng(s) for s in range(len(scenes))]
+    many[-1] = one[-1] = None
+    expected = np.stack([sim.acquire(s, p, r) for s, p, r in zip(scenes, poses, one, strict=True)])
+    assert np.array_equal(sim.acquire_batch(scenes, poses, many), expected)
+    assert all(
+        a is None or a.bit_generator.state == b.bit_generator.state
+        for a, b in zip(one, many, strict=True)
+    )
+    samples = np.concatenate([np.arange(500, 900), np.arange(5000, 5100), [16383]])
+    again = [np.random.default_rng(s) for s in range(len(scenes) - 1)] + [None]
+    part = sim.acquire_batch(scenes, poses, again, samples)
+    assert np.array_equal(part, expected.reshape(len(scenes), -1)[:, samples])

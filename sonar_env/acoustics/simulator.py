@@ -182,13 +182,15 @@ class EchoSimulator:
         bg = self.background.reshape(-1)
         if samples is None:
             flat = self._synthesize_flat(ch, amp, delay, B * n_ch).reshape(B, n_ch, self.stride)
-            x = flat[:, :, :n_samples].reshape(B, -1) + bg
+            x = flat[:, :, :n_samples].reshape(B, -1)
+            x += bg
         else:
             # Bins for each channel's window of requested samples only (a third of a gated
             # capture), widened by the pulse length so that no echo wraps into another.
             window = self._sample_window(np.asarray(samples, dtype=np.int64))
             flat = self._synthesize_flat(ch, amp, delay, B * n_ch, window)
-            x = flat.reshape(B, -1)[:, window[2]] + bg[samples]
+            x = flat.reshape(B, -1)[:, window[2]]
+            x += bg[samples]
         size = n_ch * n_samples
         if self.rig.noise_lsb > 0 and any(r is not None for r in rngs):
             # gaussian_noise's draws, per capture and in order; looked up where needed only.
