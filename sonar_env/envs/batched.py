@@ -34,9 +34,11 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     vectorised map fusion and score for all sub-envs, instead of ``num_envs`` of each.
     Scene generation, motion and every random number stay per sub-env, from its own
     ``np_random``: seeded with ``s``, sub-env ``i`` is seeded ``s + i`` as in
-    :class:`gymnasium.vector.SyncVectorEnv`, and the episodes match those of a
-    ``SyncVectorEnv`` of ``gym.make`` envs (up to single-precision rounding of the batched
-    solve, which rarely flips an OMP atom choice).
+    :class:`gymnasium.vector.SyncVectorEnv`, and the episodes are those of a
+    ``SyncVectorEnv`` of ``gym.make`` envs: captures are bit for bit the single env's, and
+    so are maps, rewards and infos as long as the batched single-precision OMP picks the
+    atoms the one-signal solve picks (it did on every step tested; a near tie could differ).
+    The optional ``image`` differs in the last float32 bit (batched back substitution).
 
     ## Action Space
 
