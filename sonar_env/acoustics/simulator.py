@@ -341,7 +341,8 @@ class EchoSimulator:
         values = self.table[n0[keep] * os_ - m[keep]]
         values *= amp[keep, None]
         index = start[keep, None] + self._tap_index
-        return np.bincount(index.ravel(), weights=values.ravel(), minlength=n_channels * length)
+        flat = np.bincount(index.ravel(), weights=values.ravel(), minlength=n_channels * length)
+        return flat.astype(np.float64, copy=False)  # weighted bincount is float64 already
 
     def _sample_window(
         self, samples: NDArray[np.int64]

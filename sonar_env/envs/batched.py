@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -81,7 +81,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     * v0: initial version.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012  (VectorEnv declares it so)
         "autoreset_mode": AutoresetMode.NEXT_STEP,
         "render_modes": [],
     }
@@ -475,7 +475,8 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             peak = flat.max(axis=1, initial=0.0)
             img = np.divide(flat, peak[:, None], out=flat.copy(), where=peak[:, None] > 0)
             self._image[idx] = np.clip(img.astype(np.float32), 0.0, 1.0)
-        self._fuse(idx, rec.support)
+        supports = rec.support if isinstance(rec.support, list) else [rec.support]
+        self._fuse(idx, supports)
 
     def _fuse(self, idx: NDArray[np.int64], supports: list[NDArray[np.int64]]) -> None:
         """OccupancyMap.fuse for the sub-envs ``idx`` at once (see sonar_env.mapping)."""
@@ -548,7 +549,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         """score_map of every sub-env: resolved obstacles (padded) and false-positive cells."""
         occupied = self.log_odds > self._fusion.occupied
         flat = np.append(occupied.reshape(-1), False)  # the padding cell is never occupied
-        resolved = flat[self._near_cells].any(axis=2)
+        resolved = np.asarray(flat[self._near_cells].any(axis=2))
         fps = np.count_nonzero(occupied & ~self._near_any, axis=1)
         return resolved, fps.astype(np.int64)
 
