@@ -89,10 +89,18 @@ DIFFICULTIES: dict[str, ScenarioConfig] = {
 
 @dataclass(frozen=True)
 class Scenario:
-    """One episode's world: the scene and the start pose."""
+    """One episode's world.
+
+    Attributes:
+        scene: The obstacles.
+        start: The bar's start pose.
+        shadowed: Per obstacle, shadowed from ``start`` (the labeller's answer), when the
+            generator computed it; None when unknown.
+    """
 
     scene: Scene
     start: Pose
+    shadowed: NDArray[np.bool_] | None = None
 
 
 class ScenarioGenerator:
@@ -141,8 +149,11 @@ class ScenarioGenerator:
             if pts is None:
                 continue
             scene = Scene([(x, y, c.radius) for x, y in pts], walls=self._walls())
-            if c.mode == "random" or int(np.sum(self.shadowed(scene, start))) >= c.min_shadowed:
+            if c.mode == "random":
                 return Scenario(scene, start)
+            shadowed = self.shadowed(scene, start)
+            if int(np.sum(shadowed)) >= c.min_shadowed:
+                return Scenario(scene, start, shadowed)
         raise RuntimeError(
             f"could not draw a scene meeting {c} in {c.max_tries} tries: loosen min_spacing, "
             "cluster_radius or min_shadowed"

@@ -16,7 +16,6 @@ from sonar_env.acoustics.simulator import _cached
 from sonar_env.envs.sonar_mapping import SonarMappingEnv
 from sonar_env.geometry import Pose
 from sonar_env.robot import Action, motion_cost
-from sonar_env.scenarios import Scenario
 from sonar_env.scene import Scene
 
 #: Solvers whose batch solve is vectorised over the batch (recon._greedy).
@@ -152,7 +151,6 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._echoes = np.zeros(
             (n, first.rig.n_tx * first.rig.n_rx * first.rig.n_samples), dtype=np.float32
         )
-        self._last_label: tuple[Scene, Pose, NDArray[np.bool_]] | None = None
 
     # ------------------------------------------------------------------ setup
     def _init_sensor(self, env: SonarMappingEnv) -> None:
@@ -239,13 +237,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             self._near_cells[:, :, : cells.shape[2]] = cells
 
     def _labeller(self, scene: Scene, pose: Pose) -> NDArray[np.bool_]:
-        # The generator labels its accepted scene from the start pose; reset needs the same
-        # labels, so keep the last ones instead of computing them twice.
-        shadowed = (
-            self._occlusion(scene, pose).shadowed.astype(bool) if len(scene) else np.zeros(0, bool)
-        )
-        self._last_label = (scene, pose, shadowed)
-        return shadowed
+        if not len(scene):
+            return np.zeros(0, bool)
+        return self._occlusion(scene, pose).shadowed.astype(bool)
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
@@ -340,38 +334,13 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     # ------------------------------------------------------------------ per sub-env
     def _begin_episode(self, i: int, options: dict[str, Any]) -> None:
         """SonarMappingEnv.reset up to the first acquisition (which is batched)."""
-        env = self.envs[i]
-        unknown = set(options) - {"scene", "pose"}
-        if unknown:
-            raise ValueError(
-                f"reset options are 'scene', 'pose' and 'reset_mask'; unknown: {sorted(unknown)}"
-            )
-        self._last_label = None
-        if "scene" in options:
-            scene = options["scene"]
-            if not isinstance(scene, Scene):
-                raise ValueError(
-                    f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}"
-                )
-            scenario = Scenario(
-                scene, options.get("pose") or env.generator.start_pose(env.np_random)
-            )
-        else:
-            scenario = env.generator.sample(env.np_random)
-            if "pose" in options:
-                scenario = Scenario(scenario.scene, options["pose"])
-        if not isinstance(scenario.start, Pose):
-            raise ValueError(
-                f"options['pose'] must be a sonar_env.Pose, got {type(scenario.start).__name__}"
-            )
+        scenario = self.envs[i].scenario(options)
         scene, start = scenario.scene, scenario.start
         self._scenes[i] = scene
         self._pose[i] = self._true_pose[i] = start
-        last = self._last_label
-        if last is not None and last[0] is scene and last[1] == start:
-            shadowed = last[2]
-        else:
-            shadowed = self._labeller(scene, start)
+        shadowed = (
+            scenario.shadowed if scenario.shadowed is not None else self._labeller(scene, start)
+        )
         k = len(scene)
         self._alloc_obstacles(k)
         self.log_odds[i] = 0.0
@@ -395,7 +364,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             ok = (ii >= 0) & (ii < self._nx) & (jj >= 0) & (jj < self._ny)
             cells = np.where(ok, jj * self._nx + ii, 0)
             d = np.linalg.norm(self._centers[cells] - centers[:, None, :], axis=-1)
-            near = ok & (d <= env.resolve_tolerance)
+            near = ok & (d <= self.envs[i].resolve_tolerance)
             self._alloc_near(int(near.sum(axis=1).max()))
             self._near_any[i, cells[near]] = True
             for j in range(k):

@@ -24,10 +24,10 @@ class RewardConfig:
     """
 
     resolve: float = 1.0
-    shadowed_bonus: float = 1.0
+    shadowed_bonus: float = 2.0
     false_positive: float = 0.25
-    unresolved_at_stop: float = 1.0
-    step: float = 0.05
+    unresolved_at_stop: float = 2.0
+    step: float = 0.02
     motion: float = 0.2
     blocked: float = 0.1
     entropy: float = 0.01

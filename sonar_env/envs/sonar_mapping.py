@@ -112,11 +112,13 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
     ## Rewards
 
     ``reward="shadow"`` (privileged, simulation only): +1 per obstacle newly resolved (an
-    occupied cell within 3.75 cm), +1 more if it was shadowed at the start, the same taken
+    occupied cell within 3.75 cm), +2 more if it was shadowed at the start, the same taken
     back if lost; -0.25 per false-positive cell that appears (refunded when it goes); on
-    STOP, -1 per obstacle still unresolved. ``reward="infogain"`` (no ground truth, works on
-    the board): 0.01 per bit of map entropy removed. Both pay 0.05 per acquisition, 0.2 per
-    metre moved (0.1 m per radian turned) and 0.1 for a refused move.
+    STOP, -2 per obstacle still unresolved. ``reward="infogain"`` (no ground truth, works on
+    the board): 0.01 per bit of map entropy removed. Both pay 0.02 per acquisition, 0.2 per
+    metre moved (0.1 m per radian turned) and 0.1 for a refused move. The weights
+    (``rewards=RewardConfig(...)``) make a missed shadowed pole (-5) cost as much as a
+    hundred looks: a policy keeps looking while something may still hide.
 
     ## Starting State
 
@@ -283,31 +285,16 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
     ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
         """Start an episode: draw (or take) a scene, place the bar, acquire once."""
         super().reset(seed=seed)
-        options = options or {}
-        unknown = set(options) - {"scene", "pose"}
-        if unknown:
-            raise ValueError(f"reset options are 'scene' and 'pose'; unknown: {sorted(unknown)}")
-        if "scene" in options:
-            scene = options["scene"]
-            if not isinstance(scene, Scene):
-                raise ValueError(
-                    f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}"
-                )
-            start = options.get("pose") or self.generator.start_pose(self.np_random)
-            scenario = Scenario(scene, start)
-        else:
-            scenario = self.generator.sample(self.np_random)
-            if "pose" in options:
-                scenario = Scenario(scenario.scene, options["pose"])
-        if not isinstance(scenario.start, Pose):
-            raise ValueError(
-                f"options['pose'] must be a sonar_env.Pose, got {type(scenario.start).__name__}"
-            )
+        scenario = self.scenario(options or {})
         self.scene = scenario.scene
         self.backend.scene = self.scene  # type: ignore[attr-defined]
         self.pose = self.true_pose = scenario.start
         self.map.reset()
-        self.shadowed_at_start = self._shadowed(self.scene, self.true_pose)
+        self.shadowed_at_start = (
+            scenario.shadowed
+            if scenario.shadowed is not None
+            else self._shadowed(self.scene, self.true_pose)
+        )
         self._resolved = np.zeros(len(self.scene), dtype=bool)
         self._false_positives = 0
         self._moves = 0
@@ -374,6 +361,34 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         self.backend.close()
 
     # ------------------------------------------------------------------ template methods
+    def scenario(self, options: dict[str, Any]) -> Scenario:
+        """The episode's scenario: drawn from ``self.np_random``, or fixed by ``options``.
+
+        Raises:
+            ValueError: On an unknown option, or a scene or pose of the wrong type.
+        """
+        unknown = set(options) - {"scene", "pose"}
+        if unknown:
+            raise ValueError(f"reset options are 'scene' and 'pose'; unknown: {sorted(unknown)}")
+        if "scene" in options:
+            scene = options["scene"]
+            if not isinstance(scene, Scene):
+                raise ValueError(
+                    f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}"
+                )
+            scenario = Scenario(
+                scene, options.get("pose") or self.generator.start_pose(self.np_random)
+            )
+        else:
+            scenario = self.generator.sample(self.np_random)
+            if "pose" in options:
+                scenario = Scenario(scenario.scene, options["pose"])
+        if not isinstance(scenario.start, Pose):
+            raise ValueError(
+                f"options['pose'] must be a sonar_env.Pose, got {type(scenario.start).__name__}"
+            )
+        return scenario
+
     def _target(self, action: Any) -> Pose:
         if self.action_type == "discrete":
             if not self.action_space.contains(np.int64(action)):
