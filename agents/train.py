@@ -120,6 +120,11 @@ def train(
         raise ValueError("--timesteps and --n-envs must be positive")
     env_kwargs = dict(cfg.get("env", {}))
     out.mkdir(parents=True, exist_ok=True)
+    import torch
+
+    # One intra-op thread by default: the networks are small, and two OpenMP threads
+    # spin-waiting against the envs on a 2-core machine ran PPO at 45 instead of 380 fps.
+    torch.set_num_threads(int(cfg.get("torch_threads", 1)))
 
     env = make_vec_env(n_envs, seed, env_kwargs, cfg.get("vec_env", "dummy"))
     # Held-out scenes during training: the eval env's seed is far from the training seeds.
