@@ -3,7 +3,7 @@
 Every policy sees only what the env observes (maps and pose), never ground truth, so each
 runs unchanged on the real board. A policy is called once per step::
 
-    policy.reset(env)                 # at the start of an episode
+    policy.reset(env, rng)            # at the start of an episode
     action = policy(obs)              # then every step
 """
 
@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from sonar_env.envs.sonar_mapping import SonarMappingEnv
 from sonar_env.geometry import Pose
 from sonar_env.robot import MOVES, Action
+from sonar_env.scene import Scene
 
 
 class Policy(abc.ABC):
@@ -77,8 +78,17 @@ def _maps(
 
 
 def _occupied(env: SonarMappingEnv, occ: NDArray[np.float64]) -> NDArray[np.bool_]:
-    """Cells the map calls occupied (the fusion's log-odds threshold, as a probability)."""
-    return occ > 1.0 / (1.0 + np.exp(-env.map.config.occupied))
+    """Cells the map calls occupied, from the observed probabilities.
+
+    The map's test is log-odds > threshold, strictly; log-odds move in steps of the fusion
+    increments, so a cell exactly at the threshold is common. The observation quantises p
+    (to 1/255 for images, float32 otherwise): compare in that same quantisation, or such a
+    cell would count as occupied here and not in the map.
+    """
+    p = 1.0 / (1.0 + np.exp(-env.map.config.occupied))
+    if env._as_image:
+        return np.rint(occ * 255.0) > np.rint(p * 255.0)
+    return occ.astype(np.float32) > np.float32(p)
 
 
 def hidden_cells(
@@ -177,11 +187,9 @@ class NextBestViewPolicy(Policy):
         return best
 
     def _reachable(self, pose: Pose, detections: NDArray[np.float64]) -> bool:
+        # The robot's own limits, with the mapped obstacles standing in for the true ones.
         env = self.env
-        if not env.world.contains(np.array([pose.x, pose.y])):
-            return False
-        d = np.hypot(detections[:, 0] - pose.x, detections[:, 1] - pose.y)
-        return bool(d.min() >= env.robot.config.min_obstacle_distance)
+        return env.robot.allowed(pose, Scene([tuple(d) for d in detections]), env.world)
 
     def _observed_from(self, pose: Pose, detections: NDArray[np.float64]) -> NDArray[np.int64]:
         cells, _, bar = self.env.map.footprint(pose)

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.baselines import BASELINES
 from agents.evaluate import evaluate, make_policy
 from sonar_env.blas import single_thread_blas
 
@@ -131,6 +132,12 @@ def compare(
     policies: list[str], episodes: int, seed: int, out: Path, run_dir: Path | None = None
 ) -> dict[str, Any]:
     """Evaluate each policy, write the table and the plots, return the results."""
+    if not policies:
+        raise ValueError(
+            "--policies is empty: name at least one (static, random, heuristic, nbv, ppo or a path)"
+        )
+    for p in policies:
+        make_policy(p)  # fail on a bad name before hours of evaluation, not after
     out.mkdir(parents=True, exist_ok=True)
     results = {p: evaluate(p, episodes, seed) for p in policies}
     for r in results.values():
@@ -141,7 +148,7 @@ def compare(
     plot_bars(results, out / "policies.png")
     if run_dir is not None:
         plot_learning_curve(run_dir, out / "learning_curve.png")
-    learned = [p for p in policies if p not in ("static", "random", "heuristic", "nbv")]
+    learned = [p for p in policies if p not in BASELINES]
     episode_strip(learned[0] if learned else policies[-1], seed, out / "episode.png")
     print(md)
     return results

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from agents.baselines import BASELINES
 from agents.compare import compare
 from agents.evaluate import SHIPPED_PPO
 from sonar_env.blas import single_thread_blas
@@ -23,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the demo."""
     single_thread_blas()
-    policies = ["static", "random", "heuristic", "nbv"] + (["ppo"] if SHIPPED_PPO.exists() else [])
+    policies = [*BASELINES, *(["ppo"] if SHIPPED_PPO.exists() else [])]
     compare(policies, args.episodes, args.seed, args.out)
     print(f"\nfigures and table in {args.out}/ (episode.png: one episode of {policies[-1]})")
     return 0

@@ -54,6 +54,24 @@ def make_vec_env(n_envs: int, seed: int, env_kwargs: dict[str, Any], kind: str =
     )
 
 
+def _held_out_eval_callback() -> Any:
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    class HeldOutEvalCallback(EvalCallback):
+        """EvalCallback on the same held-out scenes at every evaluation (a fair curve)."""
+
+        def __init__(self, eval_env: Any, scene_seed: int, **kwargs: Any) -> None:
+            super().__init__(eval_env, **kwargs)
+            self.scene_seed = scene_seed
+
+        def _on_step(self) -> bool:
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                self.eval_env.seed(self.scene_seed)
+            return super()._on_step()
+
+    return HeldOutEvalCallback
+
+
 def build_model(algo: str, env: Any, cfg: dict[str, Any], out: Path, seed: int) -> Any:
     """A fresh SB3 model for ``algo`` with the config's hyper-parameters."""
     from stable_baselines3 import DQN, PPO
@@ -79,13 +97,27 @@ def build_model(algo: str, env: Any, cfg: dict[str, Any], out: Path, seed: int) 
     )
 
 
+def model_algo(path: Path) -> str:
+    """The algorithm of a saved SB3 model: from its ``.json`` beside it, else from the zip."""
+    meta = path.with_suffix(".json")
+    if meta.exists():
+        return str(json.loads(meta.read_text()).get("algo", "ppo"))
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = z.read("data").decode()
+    except (OSError, KeyError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path} is not a stable-baselines3 model file: {exc}") from None
+    # The policy class is serialised with its module path (stable_baselines3.dqn.policies).
+    return "dqn" if "stable_baselines3.dqn" in data else "ppo"
+
+
 def load_model(path: Path, env: Any = None) -> Any:
-    """Load a saved SB3 model (PPO or DQN, told apart by the file's metadata)."""
+    """Load a saved SB3 model (PPO or DQN, told apart by :func:`model_algo`)."""
     from stable_baselines3 import DQN, PPO
 
-    meta = path.with_suffix(".json")
-    algo = json.loads(meta.read_text()).get("algo", "ppo") if meta.exists() else "ppo"
-    cls: type[PPO] | type[DQN] = DQN if algo == "dqn" else PPO
+    cls: type[PPO] | type[DQN] = DQN if model_algo(path) == "dqn" else PPO
     return cls.load(path, env=env, device="cpu")
 
 
@@ -108,13 +140,15 @@ def train(
     progress: bool = True,
 ) -> Path:
     """Train and save ``out/model.zip``; return its path."""
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+
+    HeldOutEvalCallback = _held_out_eval_callback()
 
     if algo not in ALGORITHMS:
         raise ValueError(f"--algo must be one of {ALGORITHMS}, got {algo!r}")
     cfg = load_config(config, algo)
-    timesteps = int(timesteps or cfg.get("timesteps", 100_000))
-    n_envs = int(n_envs or cfg.get("n_envs", 8))
+    timesteps = int(cfg.get("timesteps", 100_000) if timesteps is None else timesteps)
+    n_envs = int(cfg.get("n_envs", 8) if n_envs is None else n_envs)
     seed = int(cfg.get("seed", 0) if seed is None else seed)
     if timesteps < 1 or n_envs < 1:
         raise ValueError("--timesteps and --n-envs must be positive")
@@ -129,7 +163,8 @@ def train(
     env = make_vec_env(n_envs, seed, env_kwargs, cfg.get("vec_env", "dummy"))
     # Held-out scenes during training: the eval env's seed is far from the training seeds.
     eval_seed = int(cfg.get("eval_seed", 777))
-    eval_env = make_vec_env(1, episode_seeds(eval_seed, 1)[0], env_kwargs)
+    eval_scene_seed = episode_seeds(eval_seed, 1)[0]
+    eval_env = make_vec_env(1, eval_scene_seed, env_kwargs)
     ckpt = latest_checkpoint(out) if resume else None
     if resume and ckpt is None:
         raise ValueError(
@@ -144,8 +179,9 @@ def train(
                 str(out / "checkpoints"),
                 "model",
             ),
-            EvalCallback(
+            HeldOutEvalCallback(
                 eval_env,
+                eval_scene_seed,
                 n_eval_episodes=int(cfg.get("eval_episodes", 50)),
                 eval_freq=every,
                 log_path=str(out / "eval"),
@@ -156,8 +192,15 @@ def train(
         ]
     )
     started = time.time()
+    # SB3 counts total_timesteps from where a resumed model stands: train up to the total.
+    remaining = timesteps - (model.num_timesteps if ckpt else 0)
+    if remaining < 1:
+        raise ValueError(
+            f"--resume: the checkpoint is at {model.num_timesteps} steps, already >= --timesteps "
+            f"{timesteps}; ask for a larger total"
+        )
     model.learn(
-        total_timesteps=timesteps,
+        total_timesteps=remaining,
         callback=callbacks,
         progress_bar=progress,
         reset_num_timesteps=not resume,

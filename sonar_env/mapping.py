@@ -45,6 +45,13 @@ class WorldGrid:
                 raise ValueError(f"WorldGrid.{name} must be a positive number of metres, got {v}")
         if self.resolution > min(self.width, self.height):
             raise ValueError("WorldGrid.resolution is larger than the arena: no cell fits")
+        for name in ("width", "height"):
+            cells = getattr(self, name) / self.resolution
+            if abs(cells - round(cells)) > 1e-6:
+                raise ValueError(
+                    f"WorldGrid.{name} ({getattr(self, name)} m) must be a whole number of "
+                    f"cells of {self.resolution} m"
+                )
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -96,6 +103,11 @@ class FusionConfig:
             raise ValueError(f"FusionConfig.miss must be negative, got {self.miss}")
         if not self.clamp > max(self.hit, -self.miss):
             raise ValueError("FusionConfig.clamp must exceed both |hit| and |miss|")
+        if not 0 <= self.occupied < self.clamp:
+            raise ValueError(
+                f"FusionConfig.occupied must be in [0, clamp): a negative threshold would call "
+                f"unknown cells occupied; got {self.occupied}"
+            )
 
 
 class OccupancyMap:

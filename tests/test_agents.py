@@ -63,8 +63,10 @@ def test_tiny_training_run_end_to_end(tmp_path):
     record = json.loads((out / "run.json").read_text())
     assert record["seed"] == 1 and record["train_env_seeds"] == [1, 2]
     assert latest_checkpoint(out) is not None
-    # Resume continues from the checkpoint; the saved model evaluates through the CLI.
-    train("ppo", 64, 2, out, cfg, resume=True, progress=False)
+    # Resume continues from the checkpoint up to the new total; the model evaluates via the CLI.
+    train("ppo", 192, 2, out, cfg, resume=True, progress=False)
+    with pytest.raises(ValueError, match="already"):
+        train("ppo", 64, 2, out, cfg, resume=True, progress=False)
     js = tmp_path / "eval.json"
     assert (
         main(

@@ -165,3 +165,37 @@ def test_single_pose_misses_shadowed_obstacle_and_sideways_orbit_resolves_it():
     for a in (Action.ORBIT_LEFT, Action.ORBIT_LEFT):
         _, _, _, _, info = env.step(a)
     assert info["shadowed_resolved"] == 1 and info["exact_map"]
+
+
+def test_invalid_actions_are_refused_not_taken_for_stop():
+    env = SonarMappingEnv()
+    env.reset(seed=0)
+    for bad in (0.7, -0.4, "0", None, 10, np.array([1, 2])):
+        with pytest.raises(ValueError, match="action"):
+            env.step(bad)
+    assert env.step(np.int64(1))[2] is False
+
+
+def test_truncation_charges_what_is_left_unresolved():
+    env = gym.make(ENV_ID)
+    env.reset(seed=0, options={"scene": Scene([(0.65, 0.5), (0.72, 0.5)]), "pose": Pose(0.05, 0.5)})
+    rewards = []
+    for _ in range(20):
+        _, r, term, trunc, info = env.step(Action.ACQUIRE)
+        rewards.append(r)
+    assert trunc and not term and info["resolved"] == 1
+    assert rewards[-1] <= -2.0 < rewards[-2]
+
+
+def test_start_pose_must_be_allowed():
+    env = SonarMappingEnv()
+    with pytest.raises(ValueError, match="cannot stand"):
+        env.reset(seed=0, options={"scene": Scene([(0.3, 0.5)]), "pose": Pose(0.1, 0.5)})
+
+
+def test_every_geometry_and_difficulty_can_be_drawn():
+    for geometry in ("arena", "paper"):
+        for difficulty in ("easy", "medium", "hard"):
+            env = SonarMappingEnv(geometry=geometry, difficulty=difficulty)
+            for seed in range(5):
+                env.reset(seed=seed)

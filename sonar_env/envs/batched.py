@@ -146,6 +146,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._moves = np.zeros(n, dtype=np.int64)
         self._blocked = np.zeros(n, dtype=bool)
         self._elapsed = np.zeros(n, dtype=np.int64)
+        self._max_steps = self.envs[0].max_steps
         self._autoreset = np.zeros(n, dtype=bool)
         self._image = np.zeros((n, self.roi.n_cells), dtype=np.float32)
         self._echoes = np.zeros(
@@ -316,13 +317,16 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         reward -= self.rewards.step + self.rewards.motion * cost
         reward -= self.rewards.blocked * self._blocked
         reward[stop] = 0.0
-        reward += self._mapping_reward(stop, entropy_before)
-        reward[resetting] = 0.0
         self._elapsed += stepped
-        terminated = stop.copy()
-        truncated = np.zeros(n, dtype=bool)
+        # As SonarMappingEnv: it truncates itself at max_steps and charges what is left
+        # unresolved then; the spec's max_episode_steps may only cut episodes shorter.
+        limit = self._max_steps
         if self.max_episode_steps is not None:
-            truncated = stepped & (self._elapsed >= self.max_episode_steps)
+            limit = min(limit, self.max_episode_steps)
+        truncated = stepped & ~stop & (self._elapsed >= limit)
+        reward += self._mapping_reward(stop, entropy_before, stop | truncated)
+        reward[resetting] = 0.0
+        terminated = stop.copy()
         self._autoreset = terminated | truncated
         return self._observation(), reward, terminated, truncated, self._info()
 
@@ -532,7 +536,10 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         return -np.sum(p * np.log2(p) + (1 - p) * np.log2(1 - p), axis=1)
 
     def _mapping_reward(
-        self, stop: NDArray[np.bool_], entropy_before: NDArray[np.float64]
+        self,
+        stop: NDArray[np.bool_],
+        entropy_before: NDArray[np.float64],
+        final: NDArray[np.bool_],
     ) -> NDArray[np.float64]:
         resolved, fps = self._score()
         cfg = self.rewards
@@ -546,7 +553,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             )
             value = gained - cfg.false_positive * (fps - self._false_positives)
             unresolved = (~resolved & self._valid).sum(axis=1)
-            value = np.where(stop, value - cfg.unresolved_at_stop * unresolved, value)
+            value = np.where(final, value - cfg.unresolved_at_stop * unresolved, value)
         self._resolved, self._false_positives = resolved & self._valid, fps
         return value
 

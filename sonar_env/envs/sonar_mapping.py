@@ -114,11 +114,11 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
     ``reward="shadow"`` (privileged, simulation only): +1 per obstacle newly resolved (an
     occupied cell within 3.75 cm), +2 more if it was shadowed at the start, the same taken
     back if lost; -0.25 per false-positive cell that appears (refunded when it goes); on
-    STOP, -2 per obstacle still unresolved. ``reward="infogain"`` (no ground truth, works on
+    STOP (or when the step limit truncates the episode), -2 per obstacle still unresolved. ``reward="infogain"`` (no ground truth, works on
     the board): 0.01 per bit of map entropy removed. Both pay 0.02 per acquisition, 0.2 per
     metre moved (0.1 m per radian turned) and 0.1 for a refused move. The weights
-    (``rewards=RewardConfig(...)``) make a missed shadowed pole (-5) cost as much as a
-    hundred looks: a policy keeps looking while something may still hide.
+    (``rewards=RewardConfig(...)``) make a missed shadowed pole (-5) cost as much as about
+    ninety 15-degree orbits: a policy keeps looking while something may still hide.
 
     ## Starting State
 
@@ -130,7 +130,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
 
     ## Episode End
 
-    Terminated on STOP. Truncated after 20 steps (``max_episode_steps`` on the spec).
+    Terminated on STOP. Truncated after ``max_steps`` = 20 steps, by the env itself (so that
+    the unresolved penalty is charged then too); ``max_episode_steps`` on the spec says the
+    same for Gymnasium's TimeLimit.
 
     ## Arguments
 
@@ -141,8 +143,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
 
     * ``action_type``: ``"discrete"`` or ``"continuous"``.
     * ``reward``: ``"shadow"`` or ``"infogain"``.
-    * ``geometry``: ``"arena"`` (1 m x 1 m, 9 x 9 ROI) or ``"paper"`` (the paper's floor and
-      5 x 5 ROI).
+    * ``geometry``: ``"arena"`` (1 m x 1 m; ROI of 18 x 18 cells of 1.25 cm, 60 cm ahead) or
+      ``"paper"`` (the paper's 125 x 30 cm floor and 5 x 5 ROI of 2.5 cm; on a floor 30 cm
+      wide most orbits leave it and are refused).
     * ``difficulty``: ``"easy"``, ``"medium"``, ``"hard"``; or pass ``scenario=ScenarioConfig``.
     * ``solver``, ``solver_options``: any recon solver (OMP-C by default, 10 atoms).
     * ``sensing_matrix``: a :class:`recon.SensingMatrix` or the path of a calibration file;
@@ -153,6 +156,7 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
       simulator. Without a simulated backend only ``reward="infogain"`` is possible.
     * ``motion``, ``fusion``, ``rewards``, ``rig``, ``medium``: configuration dataclasses.
     * ``observe_image``, ``observe_echoes``: add those keys to the observation.
+    * ``max_steps``: steps before the env truncates the episode (20).
 
     ## Version History
 
@@ -183,6 +187,7 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         observe_image: bool = False,
         observe_echoes: bool = False,
         resolve_tolerance: float = 0.0375,
+        max_steps: int = 20,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -216,6 +221,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         self.robot = Robot(motion)
         self.rewards = rewards or RewardConfig()
         self.resolve_tolerance = resolve_tolerance
+        if int(max_steps) != max_steps or max_steps < 1:
+            raise ValueError(f"max_steps must be a positive integer, got {max_steps}")
+        self.max_steps = int(max_steps)
         self.observe_image = observe_image
         self.observe_echoes = observe_echoes
 
@@ -226,12 +234,13 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         )
         self.roi = self.sensing_matrix.grid
         self.backend = backend or SimulatedBackend(Scene(), rig=self.rig, medium=self.medium)
-        if reward == "shadow" and not isinstance(self.backend, SimulatedBackend):
+        self._simulated = isinstance(self.backend, SimulatedBackend)
+        if reward == "shadow" and not self._simulated:
             raise ValueError(
                 "reward='shadow' needs ground truth, which only the simulator has: "
                 "use reward='infogain' with a recording or the board"
             )
-        if background is None and isinstance(self.backend, SimulatedBackend):
+        if background is None and self._simulated:
             background = simulated_background(self.rig, self.medium)
         self.sensor = SonarSensor(
             self.backend, self.sensing_matrix, solver, solver_options, background=background
@@ -276,6 +285,7 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         self._resolved = np.zeros(0, dtype=bool)
         self._false_positives = 0
         self._moves = 0
+        self._steps = 0
         self._blocked = False
         self._renderer: Any = None
 
@@ -287,7 +297,8 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         super().reset(seed=seed)
         scenario = self.scenario(options or {})
         self.scene = scenario.scene
-        self.backend.scene = self.scene  # type: ignore[attr-defined]
+        if self._simulated:
+            self.backend.scene = self.scene  # type: ignore[attr-defined]
         self.pose = self.true_pose = scenario.start
         self.map.reset()
         self.shadowed_at_start = (
@@ -298,6 +309,7 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         self._resolved = np.zeros(len(self.scene), dtype=bool)
         self._false_positives = 0
         self._moves = 0
+        self._steps = 0
         self._blocked = False
         self._acquire_and_fuse()
         self._resolved, self._false_positives = self._score()
@@ -309,7 +321,8 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         self, action: Any
     ) -> tuple[dict[str, NDArray[Any]], float, bool, bool, dict[str, Any]]:
         """Move (or not), acquire, reconstruct, fuse, and score."""
-        stop = self.action_type == "discrete" and int(action) == Action.STOP
+        action = self._check_action(action)
+        stop = self.action_type == "discrete" and action == Action.STOP
         before, entropy_before = (
             self.pose,
             self.map.entropy() if self.reward_name == "infogain" else 0.0,
@@ -333,10 +346,15 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             self._acquire_and_fuse()
             reward -= self.rewards.step + self.rewards.motion * motion_cost(before, self.pose)
             reward -= self.rewards.blocked * self._blocked
-        reward += self._mapping_reward(stop, entropy_before)
+        self._steps += 1
+        # The env truncates itself at max_steps (the spec's max_episode_steps says the same)
+        # and charges what is left unresolved then too: running out the clock must not beat
+        # an honest STOP.
+        truncated = not stop and self._steps >= self.max_steps
+        reward += self._mapping_reward(stop or truncated, entropy_before)
         if self.render_mode == "human":
             self.render()
-        return self._observation(), float(reward), bool(stop), False, self._info()
+        return self._observation(), float(reward), bool(stop), bool(truncated), self._info()
 
     def render(self) -> NDArray[np.uint8] | None:
         """Draw the arena: the map, obstacles (shadowed ones ringed), the bar and its beam."""
@@ -379,6 +397,10 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             scenario = Scenario(
                 scene, options.get("pose") or self.generator.start_pose(self.np_random)
             )
+        elif not self._simulated:
+            # Hardware or a recording: the world is what it is; nothing is drawn or labelled.
+            start = options.get("pose") or self.generator.start_pose(self.np_random)
+            scenario = Scenario(Scene(), start, np.zeros(0, dtype=bool))
         else:
             scenario = self.generator.sample(self.np_random)
             if "pose" in options:
@@ -387,16 +409,29 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             raise ValueError(
                 f"options['pose'] must be a sonar_env.Pose, got {type(scenario.start).__name__}"
             )
+        if not self.robot.allowed(scenario.start, scenario.scene, self.world):
+            raise ValueError(
+                f"start pose {scenario.start} is outside the arena or closer than "
+                f"{self.robot.config.min_obstacle_distance} m to an obstacle: "
+                "the robot cannot stand there"
+            )
         return scenario
+
+    def _check_action(self, action: Any) -> Any:
+        if self.action_type == "continuous":
+            return np.asarray(action, dtype=float)
+        a = np.asarray(action)
+        if a.shape != () or a.dtype.kind not in "iu" or not 0 <= int(a) < len(Action):
+            raise ValueError(
+                f"action must be an integer in [0, {len(Action) - 1}] (see sonar_env.robot.Action), "
+                f"got {action!r}"
+            )
+        return int(a)
 
     def _target(self, action: Any) -> Pose:
         if self.action_type == "discrete":
-            if not self.action_space.contains(np.int64(action)):
-                raise ValueError(
-                    f"action must be an integer in [0, {len(Action) - 1}], got {action!r}"
-                )
-            return self.robot.target(self.pose, int(action))
-        return self.robot.target_continuous(self.pose, np.asarray(action))
+            return self.robot.target(self.pose, action)
+        return self.robot.target_continuous(self.pose, action)
 
     def _acquire_and_fuse(self) -> None:
         self.last_reading = self.sensor.read(self.true_pose, self.np_random, believed=self.pose)
@@ -413,12 +448,11 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         s = score_map(self.map.occupied_points(), self.scene.centers, self.resolve_tolerance)
         return s.resolved, s.false_positive_cells
 
-    def _mapping_reward(self, stop: bool, entropy_before: float) -> float:
+    def _mapping_reward(self, final: bool, entropy_before: float) -> float:
         resolved, fps = self._score()
         if self.reward_name == "infogain":
-            value = (
-                0.0 if stop else infogain_reward(self.rewards, entropy_before, self.map.entropy())
-            )
+            # After STOP nothing was acquired: the entropy is unchanged and the gain is 0.
+            value = infogain_reward(self.rewards, entropy_before, self.map.entropy())
         else:
             new, lost = resolved & ~self._resolved, self._resolved & ~resolved
             sh = self.shadowed_at_start
@@ -430,7 +464,7 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
                 int((lost & sh).sum()),
                 fps - self._false_positives,
             )
-            if stop:
+            if final:
                 value -= self.rewards.unresolved_at_stop * int((~resolved).sum())
         self._resolved, self._false_positives = resolved, fps
         return value
@@ -497,7 +531,19 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
 
 
 def _fit(difficulty: ScenarioConfig, preset: ScenarioConfig) -> ScenarioConfig:
-    """A difficulty level placed in a geometry (the geometry keeps its cluster size)."""
+    """A difficulty level placed in a geometry (the geometry keeps its cluster size).
+
+    A small cluster holds fewer obstacles: the count and the planted pairs are capped to
+    what fits at the level's spacing (the paper's 12.5 cm ROI takes three 4-5 cm apart).
+    """
+    fits = max(2, int((2 * preset.cluster_radius / difficulty.min_spacing) ** 2 * 0.6))
+    lo, hi = difficulty.n_obstacles
+    n = (min(lo, fits), min(hi, fits))
+    shadowed = min(difficulty.min_shadowed, n[0] // 2)
     return replace(
-        difficulty, cluster_radius=preset.cluster_radius, start_jitter_xy=preset.start_jitter_xy
+        difficulty,
+        cluster_radius=preset.cluster_radius,
+        start_jitter_xy=preset.start_jitter_xy,
+        n_obstacles=n,
+        min_shadowed=shadowed,
     )
