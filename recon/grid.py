@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -64,13 +65,15 @@ class RoiGrid:
         """Number of cells, the number of columns of H."""
         return self.rows * self.cols
 
-    @property
+    @cached_property
     def centers(self) -> NDArray[np.float64]:
-        """Bar-frame cell centres, shape (n_cells, 2), in cell order."""
+        """Bar-frame cell centres, shape (n_cells, 2), in cell order (read-only, cached)."""
         r, c = np.divmod(np.arange(self.n_cells), self.cols)
         x = self.center[0] + (r - (self.rows - 1) / 2.0) * self.pitch
         y = self.center[1] + (c - (self.cols - 1) / 2.0) * self.pitch
-        return np.stack([x, y], axis=1)
+        centers = np.stack([x, y], axis=1)
+        centers.setflags(write=False)  # shared by every caller: nobody may edit it
+        return centers
 
     def cell_of(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
         """Return the (row, col) of the cell holding each bar-frame point, -1 where outside."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,21 +35,29 @@ class Pose:
                 raise ValueError(f"Pose.{name} must be a finite number, got {value!r}")
             object.__setattr__(self, name, float(value))
 
-    @property
+    @cached_property
     def rotation(self) -> NDArray[np.float64]:
-        """The 2x2 rotation taking bar-frame vectors to world-frame vectors."""
+        """The 2x2 rotation taking bar-frame vectors to world-frame vectors (read-only)."""
         c, s = math.cos(self.heading), math.sin(self.heading)
-        return np.array([[c, -s], [s, c]])
+        r = np.array([[c, -s], [s, c]])
+        r.setflags(write=False)
+        return r
+
+    @cached_property
+    def _origin(self) -> NDArray[np.float64]:
+        o = np.array([self.x, self.y])
+        o.setflags(write=False)
+        return o
 
     def to_world(self, points: ArrayLike) -> NDArray[np.float64]:
         """Map bar-frame points of shape (..., 2) to world coordinates."""
         p = np.asarray(points, dtype=float)
-        return p @ self.rotation.T + np.array([self.x, self.y])
+        return p @ self.rotation.T + self._origin
 
     def to_bar(self, points: ArrayLike) -> NDArray[np.float64]:
         """Map world points of shape (..., 2) into the bar's frame."""
         p = np.asarray(points, dtype=float)
-        return (p - np.array([self.x, self.y])) @ self.rotation
+        return (p - self._origin) @ self.rotation
 
     def compose(self, dx: float, dy: float, dheading: float) -> Pose:
         """Return the pose after a move (dx, dy) in the bar's frame and a turn dheading."""
