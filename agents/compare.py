@@ -51,7 +51,7 @@ def plot_bars(results: dict[str, dict[str, Any]], path: Path) -> None:
     axes[0].legend(loc="lower right", fontsize=8)
     axes[0].set_title("mapping under occlusion (held-out scenes)")
     axes[1].bar(x, [results[n]["moves_mean"] for n in names], color="grey")
-    axes[1].set_xticks(x, names)
+    axes[1].set_xticks(x, names, rotation=45, ha="right")
     axes[1].set_title("moves per episode")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
