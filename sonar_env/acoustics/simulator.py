@@ -283,13 +283,7 @@ class EchoSimulator:
         inv = 1.0 / dist
         ux = dx * inv
         uy = dy * inv
-        x = np.abs(uy)
-        x *= self.ka
-        np.maximum(x, 1e-8, out=x)
-        directivity = j1(x)
-        directivity *= 2.0
-        directivity /= x
-        directivity *= (ux > 0.0) & (dist > radii[:, None, :])
+        directivity = _leg_directivity(self.ka, ux, uy, dist, radii[:, None, :])
         K = radii.shape[1]
         uxk, uyk = ux[..., None], uy[..., None]
         dxm, dym = dx[:, :, None, :], dy[:, :, None, :]
@@ -459,14 +453,7 @@ class EchoSimulator:
         inv = 1.0 / dist
         ux = dx * inv
         uy = dy * inv
-        # Piston directivity (directivity.py) inlined: sin(theta) = |uy| for a +x-facing face.
-        x = np.abs(uy)
-        x *= self.ka
-        np.maximum(x, 1e-8, out=x)
-        directivity = j1(x)
-        directivity *= 2.0
-        directivity /= x
-        directivity *= (ux > 0.0) & (dist > radii)
+        directivity = _leg_directivity(self.ka, ux, uy, dist, radii)
         # Leg t -> reflection point of k, and every pole m as a strip across it; only the
         # (t, k, m) with m between the leg's ends need the Fresnel integrals.
         uxk, uyk = ux[:, :, None], uy[:, :, None]
@@ -643,6 +630,28 @@ class EchoSimulator:
         amp = (level * r.full_scale).ravel()
         ch = np.arange(self.n * self.n)
         return self._synthesize(ch, amp, d.ravel() / self.c)
+
+
+def _leg_directivity(
+    ka: float,
+    ux: NDArray[np.float64],
+    uy: NDArray[np.float64],
+    dist: NDArray[np.float64],
+    radii: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Piston directivity of each transducer -> pole leg (directivity.py, inlined for speed).
+
+    sin(theta) = |uy| for a +x-facing face; a pole behind the face, or one the transducer
+    stands inside, gets 0.
+    """
+    x = np.abs(uy)
+    x *= ka
+    np.maximum(x, 1e-8, out=x)
+    directivity = j1(x)
+    directivity *= 2.0
+    directivity /= x
+    directivity *= (ux > 0.0) & (dist > radii)
+    return directivity
 
 
 @lru_cache(maxsize=1)
