@@ -22,7 +22,11 @@ $(STAMP): $(PY) pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/sonar-env demo --out runs/demo
 
+# The README's test command (and CI's): lint, format check, types, then the tests.
 test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 	$(PY) -m pytest
 
 test-slow: $(STAMP)
