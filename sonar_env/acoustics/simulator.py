@@ -289,19 +289,8 @@ class EchoSimulator:
         dxm, dym = dx[:, :, None, :], dy[:, :, None, :]
         d1 = uxk * dxm + uyk * dym  # (B, n, k, m)
         d2 = (dist - radii[:, None, :])[..., None] - d1
-        occluder = valid[:, None, None, :] & self._not_self(K)[None]
-        idx = np.flatnonzero((d1 > 0.0) & (d2 > 0.0) & occluder)
-        if idx.size:
-            d1b = d1.ravel()[idx]
-            d2b = d2.ravel()[idx]
-            hb = (uxk * dym - uyk * dxm).ravel()[idx]
-            ab = np.broadcast_to(radii[:, None, None, :], d1.shape).ravel()[idx]
-            scale = np.sqrt((d1b + d2b) / (d1b * d2b) * (2.0 / self.wavelength))
-            strip = np.ones(d1.size)
-            strip[idx] = strip_transmission((hb - ab) * scale, (hb + ab) * scale)
-            t = strip.reshape(d1.shape).prod(axis=-1)
-        else:
-            t = np.ones(dist.shape)
+        between = (d1 > 0.0) & (d2 > 0.0) & valid[:, None, None, :] & self._not_self(K)[None]
+        t = self._strip_product(d1, d2, uxk * dym - uyk * dxm, radii[:, None, None, :], between)
         return {"dist": dist, "ux": ux, "uy": uy, "directivity": directivity, "transmission": t}
 
     def _synthesize_flat(
@@ -460,23 +449,39 @@ class EchoSimulator:
         dxm, dym = dx[:, None, :], dy[:, None, :]
         d1 = uxk * dxm + uyk * dym  # (n, k, m): distance along the leg
         d2 = (dist - radii)[:, :, None] - d1
-        idx = np.flatnonzero((d1 > 0.0) & (d2 > 0.0) & self._not_self(len(radii)))
-        if idx.size:
-            d1b = d1.ravel()[idx]
-            d2b = d2.ravel()[idx]
-            hb = (uxk * dym - uyk * dxm).ravel()[idx]  # signed clearance of m's centre
-            ab = radii[idx % len(radii)]
-            scale = np.sqrt((d1b + d2b) / (d1b * d2b) * (2.0 / self.wavelength))
-            strip = np.ones(d1.size)
-            strip[idx] = strip_transmission((hb - ab) * scale, (hb + ab) * scale)
-            t = strip.reshape(d1.shape).prod(axis=-1)
-        else:
-            t = np.ones(dist.shape)
+        between = (d1 > 0.0) & (d2 > 0.0) & self._not_self(len(radii))
+        t = self._strip_product(d1, d2, uxk * dym - uyk * dxm, radii, between)
         if walls[0].shape[0]:
             start = np.broadcast_to(self.positions[:, None, :], (*dist.shape, 2))
             end = centers[None] - radii[None, :, None] * np.stack([ux, uy], axis=-1)
             t = np.where(segments_cross(start, end, *walls), 0.0, t)
         return {"dist": dist, "ux": ux, "uy": uy, "directivity": directivity, "transmission": t}
+
+    def _strip_product(
+        self,
+        d1: NDArray[np.float64],
+        d2: NDArray[np.float64],
+        h: NDArray[np.float64],
+        radii: NDArray[np.float64],
+        between: NDArray[np.bool_],
+    ) -> NDArray[np.float64]:
+        """Transmission of each leg: the product over poles m (last axis) of their strips.
+
+        ``d1``/``d2`` are the distances along the leg before/after m, ``h`` the signed
+        clearance of m's centre, ``radii`` m's radius (broadcast to ``d1``); only the legs
+        with m ``between`` their ends need the Fresnel integrals.
+        """
+        idx = np.flatnonzero(between)
+        if not idx.size:
+            return np.ones(d1.shape[:-1])
+        d1b = d1.ravel()[idx]
+        d2b = d2.ravel()[idx]
+        hb = h.ravel()[idx]
+        ab = np.broadcast_to(radii, d1.shape).ravel()[idx]
+        scale = np.sqrt((d1b + d2b) / (d1b * d2b) * (2.0 / self.wavelength))
+        strip = np.ones(d1.size)
+        strip[idx] = strip_transmission((hb - ab) * scale, (hb + ab) * scale)
+        return strip.reshape(d1.shape).prod(axis=-1)
 
     @staticmethod
     @lru_cache(maxsize=64)
