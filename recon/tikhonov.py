@@ -120,14 +120,19 @@ def lcurve(H: SensingMatrix | NDArray, g: NDArray, lams: NDArray | None = None) 
     Raises:
         ValueError: On bad input, or when the curvature has no interior maximum.
     """
+    svd, g1 = _one_signal(H, g, "lcurve")
+    return _lcurve(svd, g1, _lams(svd, lams))
+
+
+def _one_signal(H: SensingMatrix | NDArray, g: NDArray, name: str) -> tuple[ThinSVD, NDArray]:
+    """H's cached thin SVD and one signal g (m,), for the lambda-choosing rules."""
     matrix, _, cache = unwrap(H)
     g2, single = as_signal(measurement(H, g), matrix.shape[0])
     if not single:
         raise ValueError(
-            f"g must be one signal of shape ({matrix.shape[0]},) for lcurve, got {g2.shape}"
+            f"g must be one signal of shape ({matrix.shape[0]},) for {name}, got {g2.shape}"
         )
-    svd = thin_svd(cache, matrix)
-    return _lcurve(svd, g2[:, 0], _lams(svd, lams))
+    return thin_svd(cache, matrix), g2[:, 0]
 
 
 def gcv(
@@ -144,15 +149,9 @@ def gcv(
     Raises:
         ValueError: On bad input.
     """
-    matrix, _, cache = unwrap(H)
-    g2, single = as_signal(measurement(H, g), matrix.shape[0])
-    if not single:
-        raise ValueError(
-            f"g must be one signal of shape ({matrix.shape[0]},) for gcv, got {g2.shape}"
-        )
-    svd = thin_svd(cache, matrix)
+    svd, g1 = _one_signal(H, g, "gcv")
     grid = _lams(svd, lams)
-    beta, perp2 = _project(svd, g2[:, 0])
+    beta, perp2 = _project(svd, g1)
     rho, _, phi = _norms(svd, beta, perp2, grid)
     values = rho**2 / (svd.m - phi.sum(axis=1)) ** 2
     return values, float(grid[int(np.argmin(values))])

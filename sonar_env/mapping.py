@@ -168,10 +168,9 @@ class OccupancyMap:
             return empty, empty, np.zeros((0, 2))
         flat = (np.arange(j0, j1)[:, None] * nx + np.arange(i0, i1)[None, :]).reshape(-1)
         bar = pose.to_bar(self._centers[flat])
-        r = np.floor((bar[:, 0] - cx) / roi.pitch + roi.rows / 2.0).astype(np.int64)
-        c = np.floor((bar[:, 1] - cy) / roi.pitch + roi.cols / 2.0).astype(np.int64)
-        inside = (r >= 0) & (r < roi.rows) & (c >= 0) & (c < roi.cols)
-        return flat[inside], r[inside] * roi.cols + c[inside], bar[inside]
+        rc = roi.cell_of(bar)
+        inside = rc[:, 0] >= 0
+        return flat[inside], rc[inside, 0] * roi.cols + rc[inside, 1], bar[inside]
 
     def fuse(self, pose: Pose, detected: NDArray[np.bool_]) -> NDArray[np.int64]:
         """Fuse one reading.

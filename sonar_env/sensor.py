@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
@@ -80,9 +80,9 @@ class SonarSensor:
         gate_level: float = 1e-3,
         single_precision: bool = True,
     ) -> None:
-        if solver not in ("omp", "ols", "pinv", "tikhonov", "fista"):
+        if solver not in get_args(SolverName):
             raise ValueError(
-                f"solver must be one of omp, ols, pinv, tikhonov, fista; got {solver!r}"
+                f"solver must be one of {', '.join(get_args(SolverName))}; got {solver!r}"
             )
         if not 0 < threshold <= 1:
             raise ValueError(
