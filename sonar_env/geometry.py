@@ -61,8 +61,21 @@ class Pose:
 
     def compose(self, dx: float, dy: float, dheading: float) -> Pose:
         """Return the pose after a move (dx, dy) in the bar's frame and a turn dheading."""
-        wx, wy = self.to_world([dx, dy])
-        return Pose(float(wx), float(wy), wrap_angle(self.heading + dheading))
+        # Scalar arithmetic: a 2-vector through numpy costs more than the whole formula.
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        return Pose(
+            self.x + c * dx - s * dy, self.y + s * dx + c * dy, wrap_angle(self.heading + dheading)
+        )
+
+    def relative(self, other: Pose) -> tuple[float, float, float]:
+        """``other`` in this pose's frame: (dx, dy) in the bar's frame and the turn, radians.
+
+        The inverse of :meth:`compose`: ``self.compose(*self.relative(other))`` is ``other``
+        (up to rounding, and with the turn unwrapped).
+        """
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        dx, dy = other.x - self.x, other.y - self.y
+        return dx * c + dy * s, dy * c - dx * s, other.heading - self.heading
 
     def as_array(self) -> NDArray[np.float64]:
         """Return ``[x, y, heading]``."""

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from recon import RoiGrid
@@ -132,7 +134,6 @@ class OccupancyMap:
         self.log_odds = np.zeros(world.shape)
         self.views = np.zeros(world.shape, dtype=np.int32)
         self.hits = np.zeros(world.shape, dtype=np.int32)
-        self._mark = np.zeros(self._centers.shape[0], dtype=bool)  # scratch: hit cells of a reading
 
     def reset(self) -> None:
         """Forget everything: every cell back to unknown (log-odds 0)."""
@@ -148,29 +149,7 @@ class OccupancyMap:
         Returns:
             Flat world-cell indices, the ROI cell over each, and each one's bar-frame centre.
         """
-        roi = self.roi
-        hx, hy = roi.rows * roi.pitch / 2.0, roi.cols * roi.pitch / 2.0
-        cx, cy = roi.center
-        corners = pose.to_world(
-            np.array(
-                [[cx - hx, cy - hy], [cx + hx, cy - hy], [cx + hx, cy + hy], [cx - hx, cy + hy]]
-            )
-        )
-        # Only the world cells under the ROI's bounding box can be in it: a few hundred of
-        # the map's cells, not all of them.
-        ny, nx = self.world.shape
-        res, (x0, y0) = self.world.resolution, self.world.origin
-        i0, j0 = np.floor((corners.min(axis=0) - (x0, y0)) / res).astype(int)
-        i1, j1 = np.ceil((corners.max(axis=0) - (x0, y0)) / res).astype(int)
-        i0, i1, j0, j1 = max(i0, 0), min(i1, nx), max(j0, 0), min(j1, ny)
-        if i0 >= i1 or j0 >= j1:
-            empty = np.zeros(0, dtype=np.int64)
-            return empty, empty, np.zeros((0, 2))
-        flat = (np.arange(j0, j1)[:, None] * nx + np.arange(i0, i1)[None, :]).reshape(-1)
-        bar = pose.to_bar(self._centers[flat])
-        rc = roi.cell_of(bar)
-        inside = rc[:, 0] >= 0
-        return flat[inside], rc[inside, 0] * roi.cols + rc[inside, 1], bar[inside]
+        return _footprint(*self._frame(pose))
 
     def fuse(self, pose: Pose, detected: NDArray[np.bool_]) -> NDArray[np.int64]:
         """Fuse one reading.
@@ -185,7 +164,8 @@ class OccupancyMap:
                 detections (OMP support, or a thresholded image).
 
         Returns:
-            Flat indices of the world cells that were updated.
+            Flat indices of the world cells that were updated: the hit cells (ascending),
+            then the free ones.
         """
         detected = np.asarray(detected, dtype=bool).reshape(-1)
         if detected.shape != (self.roi.n_cells,):
@@ -193,26 +173,49 @@ class OccupancyMap:
                 f"detected must have one entry per ROI cell ({self.roi.n_cells}), "
                 f"got {detected.shape}"
             )
-        cells, _, bar = self.footprint(pose)
-        det_bar = self.roi.centers[detected]
-        free = ~self.in_shadow(bar, det_bar)
-        lo = self.log_odds.reshape(-1)
-        views = self.views.reshape(-1)
+        return self.fuse_detections(pose, self.roi.centers[detected])
+
+    def fuse_detections(self, pose: Pose, detections: NDArray[np.float64]) -> NDArray[np.int64]:
+        """:meth:`fuse` with the detections given as bar-frame points, shape (k, 2).
+
+        The points need not be ROI cell centres (a detector with sub-cell peaks, say); each
+        one is a hit in the world cell holding it and casts its shadow from there.
+        """
         cfg = self.config
-        hit_cells = np.zeros(0, dtype=np.int64)
-        if len(det_bar):
-            hit_cells = self.cells_of(pose.to_world(det_bar))
-            self._mark[hit_cells] = True
-            free &= ~self._mark[cells]
-            self._mark[hit_cells] = False
-            lo[hit_cells] += cfg.hit
-            views[hit_cells] += 1
-            self.hits.reshape(-1)[hit_cells] += 1
-        free_cells = cells[free]
-        lo[free_cells] += cfg.miss
-        views[free_cells] += 1
-        np.clip(lo, -cfg.clamp, cfg.clamp, out=lo)
-        return np.concatenate([hit_cells, free_cells])
+        return _fuse(
+            self.log_odds.reshape(-1),
+            self.views.reshape(-1),
+            self.hits.reshape(-1),
+            0,
+            *self._frame(pose),
+            np.ascontiguousarray(detections, dtype=np.float64).reshape(-1, 2),
+            self.obstacle_radius,
+            cfg.shadow_margin,
+            cfg.hit,
+            cfg.miss,
+            cfg.clamp,
+        )
+
+    def _frame(self, pose: Pose) -> tuple[Any, ...]:
+        """The scalars the kernels take: the pose, the world grid and the ROI grid."""
+        w, r = self.world, self.roi
+        ny, nx = w.shape
+        return (
+            pose.x,
+            pose.y,
+            math.cos(pose.heading),
+            math.sin(pose.heading),
+            w.origin[0],
+            w.origin[1],
+            w.resolution,
+            nx,
+            ny,
+            r.center[0],
+            r.center[1],
+            r.pitch,
+            r.rows,
+            r.cols,
+        )
 
     def cells_of(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
         """Flat indices of the distinct world cells holding ``points`` (outside ones dropped)."""
@@ -229,18 +232,13 @@ class OccupancyMap:
         self, points: NDArray[np.float64], detections: NDArray[np.float64]
     ) -> NDArray[np.bool_]:
         """True for bar-frame points behind any detection, as seen from the bar centre."""
-        if len(detections) == 0:
-            return np.zeros(len(points), dtype=bool)
-        r_p = np.hypot(points[:, 0], points[:, 1])
-        a_p = np.arctan2(points[:, 1], points[:, 0])
-        r_d = np.hypot(detections[:, 0], detections[:, 1])
-        a_d = np.arctan2(detections[:, 1], detections[:, 0])
-        # An obstacle of radius a at range r hides the bearing cone +-(a / r); the cell pitch
-        # and the margin widen it because a detection only says "somewhere in this cell".
-        half = (self.obstacle_radius + 0.5 * self.roi.pitch) / r_d + self.config.shadow_margin
-        behind = r_p[:, None] > r_d[None, :] + 0.5 * self.roi.pitch
-        close = np.abs(a_p[:, None] - a_d[None, :]) < half[None, :]
-        return np.any(behind & close, axis=1)
+        return _in_shadow(
+            np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2),
+            np.ascontiguousarray(detections, dtype=np.float64).reshape(-1, 2),
+            self.obstacle_radius,
+            self.roi.pitch,
+            self.config.shadow_margin,
+        )
 
     @property
     def probability(self) -> NDArray[np.float64]:
@@ -256,6 +254,22 @@ class OccupancyMap:
         """Total Shannon entropy of the map in bits (unknown cells count 1 bit each)."""
         p = np.clip(self.probability, 1e-12, 1 - 1e-12)
         return float(-np.sum(p * np.log2(p) + (1 - p) * np.log2(1 - p)))
+
+    def score(self, obstacles: NDArray[np.float64], tolerance: float) -> MapScore:
+        """:func:`score_map` of this map's occupied cells against true obstacle centres (n, 2)."""
+        w = self.world
+        nx = w.shape[1]
+        resolved, fp, tp = _score_cells(
+            self.log_odds.reshape(-1),
+            self.config.occupied,
+            w.origin[0],
+            w.origin[1],
+            w.resolution,
+            nx,
+            np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 2),
+            float(tolerance),
+        )
+        return MapScore(resolved, int(fp), int(tp))
 
     def occupied_points(self) -> NDArray[np.float64]:
         """World centres of the occupied cells, shape (k, 2)."""
@@ -306,3 +320,306 @@ def score_map(
     near = d <= tolerance
     cell_ok = near.any(axis=1)
     return MapScore(near.any(axis=0), int((~cell_ok).sum()), int(cell_ok.sum()))
+
+
+def fuse_batch(
+    log_odds: NDArray[np.float64],
+    views: NDArray[np.int32],
+    hits: NDArray[np.int32],
+    rows: NDArray[np.int64],
+    poses: list[Pose],
+    detections: list[NDArray[np.float64]],
+    world: WorldGrid,
+    roi: RoiGrid,
+    config: FusionConfig,
+    obstacle_radius: float,
+) -> None:
+    """:meth:`OccupancyMap.fuse_detections` of many readings into a stack of maps at once.
+
+    Args:
+        log_odds: Maps, shape (n_maps, ny * nx), updated in place (C-contiguous).
+        views: Their view counts, same shape, int32.
+        hits: Their hit counts, same shape, int32.
+        rows: The map each reading goes into.
+        poses: The believed pose of each reading.
+        detections: The bar-frame detections of each reading, shape (k, 2) each.
+        world: The maps' grid.
+        roi: The sensing matrix's grid.
+        config: The inverse sensor model.
+        obstacle_radius: Radius of the shadow a detection casts.
+    """
+    n = len(poses)
+    if not (len(rows) == len(detections) == n):
+        raise ValueError("rows, poses and detections need one entry per reading")
+    for a in (log_odds, views, hits):
+        if not a.flags.c_contiguous or a.shape != log_odds.shape:
+            raise ValueError("log_odds, views and hits must be C-contiguous and of one shape")
+    pose = np.array([(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in poses])
+    counts = np.array([len(d) for d in detections], dtype=np.int64)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    points = (
+        np.concatenate(detections).astype(np.float64, copy=False).reshape(-1, 2)
+        if n
+        else np.zeros((0, 2))
+    )
+    ny, nx = world.shape
+    _fuse_batch(
+        log_odds.reshape(-1),
+        views.reshape(-1),
+        hits.reshape(-1),
+        np.asarray(rows, dtype=np.int64) * (ny * nx),
+        np.ascontiguousarray(pose).reshape(-1, 4),
+        np.ascontiguousarray(points),
+        offsets,
+        world.origin[0],
+        world.origin[1],
+        world.resolution,
+        nx,
+        ny,
+        roi.center[0],
+        roi.center[1],
+        roi.pitch,
+        roi.rows,
+        roi.cols,
+        obstacle_radius,
+        config.shadow_margin,
+        config.hit,
+        config.miss,
+        config.clamp,
+    )
+
+
+# ---------------------------------------------------------------------- kernels
+# One reading touches a few hundred cells: in numpy that is ~60 calls of a few microseconds
+# each, as JIT-compiled loops one call. ``cache=True`` keeps the machine code beside the
+# module, so only the first import on a machine compiles.
+
+
+@njit(cache=True, nogil=True)
+def _footprint(
+    px: float,
+    py: float,
+    c: float,
+    s: float,
+    x0: float,
+    y0: float,
+    res: float,
+    nx: int,
+    ny: int,
+    cx: float,
+    cy: float,
+    pitch: float,
+    rows: int,
+    cols: int,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:  # pragma: no cover
+    # Only the world cells under the ROI's bounding box can be in it.
+    hx, hy = rows * pitch / 2.0, cols * pitch / 2.0
+    xmin, xmax, ymin, ymax = np.inf, -np.inf, np.inf, -np.inf
+    for bx, by in ((cx - hx, cy - hy), (cx + hx, cy - hy), (cx + hx, cy + hy), (cx - hx, cy + hy)):
+        wx = bx * c - by * s + px
+        wy = bx * s + by * c + py
+        xmin, xmax, ymin, ymax = min(xmin, wx), max(xmax, wx), min(ymin, wy), max(ymax, wy)
+    i0 = max(int(np.floor((xmin - x0) / res)), 0)
+    i1 = min(int(np.ceil((xmax - x0) / res)), nx)
+    j0 = max(int(np.floor((ymin - y0) / res)), 0)
+    j1 = min(int(np.ceil((ymax - y0) / res)), ny)
+    n = max(i1 - i0, 0) * max(j1 - j0, 0)
+    cells = np.empty(n, np.int64)
+    roi_cell = np.empty(n, np.int64)
+    bar = np.empty((n, 2))
+    k = 0
+    for j in range(j0, j1):
+        dy = y0 + (j + 0.5) * res - py
+        for i in range(i0, i1):
+            dx = x0 + (i + 0.5) * res - px
+            bx = dx * c + dy * s
+            by = dy * c - dx * s
+            r = np.floor((bx - cx) / pitch + rows / 2.0)
+            q = np.floor((by - cy) / pitch + cols / 2.0)
+            if 0 <= r < rows and 0 <= q < cols:
+                cells[k] = j * nx + i
+                roi_cell[k] = int(r) * cols + int(q)
+                bar[k, 0] = bx
+                bar[k, 1] = by
+                k += 1
+    return cells[:k], roi_cell[:k], bar[:k]
+
+
+@njit(cache=True, nogil=True)
+def _in_shadow(
+    points: NDArray[np.float64],
+    detections: NDArray[np.float64],
+    obstacle_radius: float,
+    pitch: float,
+    margin: float,
+) -> NDArray[np.bool_]:  # pragma: no cover
+    n, m = points.shape[0], detections.shape[0]
+    out = np.zeros(n, np.bool_)
+    if m == 0:
+        return out
+    r_d = np.empty(m)
+    a_d = np.empty(m)
+    half = np.empty(m)
+    for d in range(m):
+        r_d[d] = np.hypot(detections[d, 0], detections[d, 1])
+        a_d[d] = np.arctan2(detections[d, 1], detections[d, 0])
+        # An obstacle of radius a at range r hides the bearing cone +-(a / r); the cell
+        # pitch and the margin widen it because a detection only says "somewhere in this
+        # cell".
+        half[d] = (obstacle_radius + 0.5 * pitch) / r_d[d] + margin
+    for k in range(n):
+        r_p = np.hypot(points[k, 0], points[k, 1])
+        a_p = np.arctan2(points[k, 1], points[k, 0])
+        for d in range(m):
+            if r_p > r_d[d] + 0.5 * pitch and abs(a_p - a_d[d]) < half[d]:
+                out[k] = True
+                break
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _fuse(
+    log_odds: NDArray[np.float64],
+    views: NDArray[np.int32],
+    hits: NDArray[np.int32],
+    offset: int,
+    px: float,
+    py: float,
+    c: float,
+    s: float,
+    x0: float,
+    y0: float,
+    res: float,
+    nx: int,
+    ny: int,
+    cx: float,
+    cy: float,
+    pitch: float,
+    rows: int,
+    cols: int,
+    detections: NDArray[np.float64],
+    obstacle_radius: float,
+    margin: float,
+    hit: float,
+    miss: float,
+    clamp: float,
+) -> NDArray[np.int64]:  # pragma: no cover
+    """One reading into the flat maps, whose cells start at ``offset`` (a batch of maps)."""
+    cells, _, bar = _footprint(px, py, c, s, x0, y0, res, nx, ny, cx, cy, pitch, rows, cols)
+    m = detections.shape[0]
+    held = np.empty(m, np.int64)
+    n_held = 0
+    for d in range(m):
+        bx, by = detections[d, 0], detections[d, 1]
+        i = int(np.floor((bx * c - by * s + px - x0) / res))
+        j = int(np.floor((bx * s + by * c + py - y0) / res))
+        if 0 <= i < nx and 0 <= j < ny:
+            held[n_held] = j * nx + i
+            n_held += 1
+    hit_cells = np.unique(held[:n_held])
+    shadow = _in_shadow(bar, detections, obstacle_radius, pitch, margin)
+    out = np.empty(hit_cells.size + cells.size, np.int64)
+    n = 0
+    for h in hit_cells:
+        v = log_odds[offset + h] + hit
+        log_odds[offset + h] = min(max(v, -clamp), clamp)
+        views[offset + h] += 1
+        hits[offset + h] += 1
+        out[n] = h
+        n += 1
+    for k in range(cells.size):
+        cell = cells[k]
+        if shadow[k] or np.any(hit_cells == cell):
+            continue
+        v = log_odds[offset + cell] + miss
+        log_odds[offset + cell] = min(max(v, -clamp), clamp)
+        views[offset + cell] += 1
+        out[n] = cell
+        n += 1
+    return out[:n]
+
+
+@njit(cache=True, nogil=True)
+def _score_cells(
+    log_odds: NDArray[np.float64],
+    occupied: float,
+    x0: float,
+    y0: float,
+    res: float,
+    nx: int,
+    obstacles: NDArray[np.float64],
+    tolerance: float,
+) -> tuple[NDArray[np.bool_], int, int]:  # pragma: no cover
+    """score_map over the cells above ``occupied``: resolved mask, false and true positives."""
+    m = obstacles.shape[0]
+    resolved = np.zeros(m, np.bool_)
+    fp = tp = 0
+    for cell in range(log_odds.size):
+        if not log_odds[cell] > occupied:
+            continue
+        x = x0 + (cell % nx + 0.5) * res
+        y = y0 + (cell // nx + 0.5) * res
+        near = False
+        for o in range(m):
+            if np.sqrt((x - obstacles[o, 0]) ** 2 + (y - obstacles[o, 1]) ** 2) <= tolerance:
+                resolved[o] = near = True
+        if near:
+            tp += 1
+        else:
+            fp += 1
+    return resolved, fp, tp
+
+
+@njit(cache=True, nogil=True)
+def _fuse_batch(
+    log_odds: NDArray[np.float64],
+    views: NDArray[np.int32],
+    hits: NDArray[np.int32],
+    offsets_cells: NDArray[np.int64],
+    pose: NDArray[np.float64],
+    points: NDArray[np.float64],
+    offsets: NDArray[np.int64],
+    x0: float,
+    y0: float,
+    res: float,
+    nx: int,
+    ny: int,
+    cx: float,
+    cy: float,
+    pitch: float,
+    rows: int,
+    cols: int,
+    obstacle_radius: float,
+    margin: float,
+    hit: float,
+    miss: float,
+    clamp: float,
+) -> None:  # pragma: no cover
+    for b in range(pose.shape[0]):
+        _fuse(
+            log_odds,
+            views,
+            hits,
+            offsets_cells[b],
+            pose[b, 0],
+            pose[b, 1],
+            pose[b, 2],
+            pose[b, 3],
+            x0,
+            y0,
+            res,
+            nx,
+            ny,
+            cx,
+            cy,
+            pitch,
+            rows,
+            cols,
+            points[offsets[b] : offsets[b + 1]],
+            obstacle_radius,
+            margin,
+            hit,
+            miss,
+            clamp,
+        )

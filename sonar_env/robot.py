@@ -82,25 +82,31 @@ class Robot:
     """Turns actions into poses and checks them against the workspace and the obstacles."""
 
     def __init__(self, config: MotionConfig | None = None) -> None:
-        self.config = config or MotionConfig()
-
-    def target(self, pose: Pose, action: int) -> Pose:
-        """The pose a discrete action commands from ``pose``."""
-        c = self.config
-        a = Action(int(action))
-        if a in (Action.STOP, Action.ACQUIRE):
-            return pose
-        if a in (Action.ORBIT_LEFT, Action.ORBIT_RIGHT):
-            return orbit(pose, c.orbit if a is Action.ORBIT_LEFT else -c.orbit, c.orbit_radius)
-        dx, dy, dh = {
+        self.config = c = config or MotionConfig()
+        # (dx, dy, dheading) in the bar's frame of each translation and turn, looked up
+        # once per step rather than rebuilt.
+        self._moves = {
             Action.FORWARD: (c.step, 0.0, 0.0),
             Action.BACKWARD: (-c.step, 0.0, 0.0),
             Action.LEFT: (0.0, c.step, 0.0),
             Action.RIGHT: (0.0, -c.step, 0.0),
             Action.TURN_LEFT: (0.0, 0.0, c.turn),
             Action.TURN_RIGHT: (0.0, 0.0, -c.turn),
-        }[a]
-        return pose.compose(dx, dy, dh)
+        }
+
+    def target(self, pose: Pose, action: int) -> Pose:
+        """The pose a discrete action commands from ``pose``.
+
+        Raises:
+            ValueError: If ``action`` is not an :class:`Action`.
+        """
+        a = Action(int(action))
+        if a is Action.STOP or a is Action.ACQUIRE:
+            return pose
+        c = self.config
+        if a is Action.ORBIT_LEFT or a is Action.ORBIT_RIGHT:
+            return orbit(pose, c.orbit if a is Action.ORBIT_LEFT else -c.orbit, c.orbit_radius)
+        return pose.compose(*self._moves[a])
 
     def target_continuous(self, pose: Pose, action: NDArray[np.floating]) -> Pose:
         """The pose a continuous action (dx, dy, dheading) in [-1, 1] commands."""
@@ -115,12 +121,16 @@ class Robot:
     def allowed(self, pose: Pose, scene: Scene, world: WorldGrid) -> bool:
         """Whether the bar may stand at ``pose``: inside the arena and clear of obstacles."""
         c = self.config
-        if not world.contains(np.array([pose.x, pose.y]), c.workspace_margin):
+        m, (x0, y0) = c.workspace_margin, world.origin
+        if not (
+            x0 + m <= pose.x <= x0 + world.width - m and y0 + m <= pose.y <= y0 + world.height - m
+        ):
             return False
-        if len(scene) == 0:
-            return True
-        d = np.hypot(scene.centers[:, 0] - pose.x, scene.centers[:, 1] - pose.y)
-        return bool(np.all(d >= c.min_obstacle_distance))
+        # A handful of poles: scalar arithmetic beats numpy's per-call overhead.
+        return all(
+            math.hypot(o.x - pose.x, o.y - pose.y) >= c.min_obstacle_distance
+            for o in scene.cylinders
+        )
 
     def execute(self, target: Pose, rng: np.random.Generator) -> Pose:
         """The pose actually reached when ``target`` is commanded (odometry error if set)."""
@@ -137,7 +147,8 @@ class Robot:
 
 def orbit(pose: Pose, angle: float, radius: float) -> Pose:
     """Rotate the bar by ``angle`` about the point ``radius`` ahead of it."""
-    px, py = pose.to_world([radius, 0.0])
+    px = pose.x + radius * math.cos(pose.heading)
+    py = pose.y + radius * math.sin(pose.heading)
     c, s = math.cos(angle), math.sin(angle)
     dx, dy = pose.x - px, pose.y - py
     return Pose(px + c * dx - s * dy, py + s * dx + c * dy, wrap_angle(pose.heading + angle))

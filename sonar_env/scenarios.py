@@ -143,7 +143,10 @@ class ScenarioGenerator:
         c = self.config
         for _ in range(c.max_tries):
             start = self.start_pose(rng)
-            centre = np.array(start.to_world([c.view_range, 0.0]))
+            centre = (
+                start.x + c.view_range * math.cos(start.heading),
+                start.y + c.view_range * math.sin(start.heading),
+            )
             n = int(rng.integers(c.n_obstacles[0], c.n_obstacles[1] + 1))
             pts = self._place(rng, start, centre, n)
             if pts is None:
@@ -160,27 +163,33 @@ class ScenarioGenerator:
         )
 
     def _place(
-        self, rng: np.random.Generator, start: Pose, centre: NDArray[np.float64], n: int
+        self, rng: np.random.Generator, start: Pose, centre: tuple[float, float], n: int
     ) -> list[tuple[float, float]] | None:
+        # Two to five points: scalar arithmetic, as numpy's per-call overhead would dominate.
         c = self.config
-        pts: list[NDArray[np.float64]] = []
+        cx, cy = centre
+        pts: list[tuple[float, float]] = []
         if c.mode == "occluded":
             # Plant occluder/shadowed pairs on the line of sight from the bar's centre.
             for _ in range(min(c.min_shadowed, n // 2)):
-                front = centre + rng.uniform(-0.5, 0.5, 2) * c.cluster_radius
-                ray = front - np.array([start.x, start.y])
-                ray /= np.linalg.norm(ray)
-                back = front + ray * rng.uniform(*c.shadow_depth)
-                pts += [front, back]
+                ox, oy = rng.uniform(-0.5, 0.5, 2)
+                fx, fy = cx + float(ox) * c.cluster_radius, cy + float(oy) * c.cluster_radius
+                rx, ry = fx - start.x, fy - start.y
+                norm = math.hypot(rx, ry)
+                depth = float(rng.uniform(*c.shadow_depth))
+                pts += [(fx, fy), (fx + rx / norm * depth, fy + ry / norm * depth)]
         while len(pts) < n:
-            pts.append(centre + _uniform_disc(rng) * c.cluster_radius)
-        arr = np.array(pts)
-        if np.any(np.linalg.norm(arr - centre, axis=1) > c.cluster_radius + 1e-9):
+            r, t = math.sqrt(rng.random()), 2 * math.pi * rng.random()
+            pts.append(
+                (cx + r * math.cos(t) * c.cluster_radius, cy + r * math.sin(t) * c.cluster_radius)
+            )
+        if any(math.hypot(x - cx, y - cy) > c.cluster_radius + 1e-9 for x, y in pts):
             return None
-        d = np.linalg.norm(arr[:, None] - arr[None, :], axis=-1) + np.eye(len(arr)) * 1e9
-        if d.min() < c.min_spacing:
-            return None
-        return [(float(x), float(y)) for x, y in arr]
+        for i, (xi, yi) in enumerate(pts):
+            for xj, yj in pts[:i]:
+                if math.hypot(xi - xj, yi - yj) < c.min_spacing:
+                    return None
+        return pts
 
     def _walls(self) -> list[Wall]:
         if not self.config.walls:
@@ -188,8 +197,3 @@ class ScenarioGenerator:
         x0, y0, w, h = self.arena
         corners = [(x0, y0), (x0 + w, y0), (x0 + w, y0 + h), (x0, y0 + h)]
         return [Wall(corners[i], corners[(i + 1) % 4]) for i in range(4)]
-
-
-def _uniform_disc(rng: np.random.Generator) -> NDArray[np.float64]:
-    r, t = math.sqrt(rng.random()), 2 * math.pi * rng.random()
-    return np.array([r * math.cos(t), r * math.sin(t)])

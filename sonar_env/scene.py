@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -82,15 +83,19 @@ class Scene:
         object.__setattr__(self, "cylinders", cyl)
         object.__setattr__(self, "walls", wal)
 
-    @property
+    @cached_property
     def centers(self) -> NDArray[np.float64]:
-        """Cylinder centres, shape (n, 2)."""
-        return np.array([[c.x, c.y] for c in self.cylinders], dtype=float).reshape(-1, 2)
+        """Cylinder centres, shape (n, 2) (read-only, cached: the scene is immutable)."""
+        a = np.array([[c.x, c.y] for c in self.cylinders], dtype=float).reshape(-1, 2)
+        a.setflags(write=False)
+        return a
 
-    @property
+    @cached_property
     def radii(self) -> NDArray[np.float64]:
-        """Cylinder radii, shape (n,)."""
-        return np.array([c.radius for c in self.cylinders], dtype=float)
+        """Cylinder radii, shape (n,) (read-only, cached)."""
+        a = np.array([c.radius for c in self.cylinders], dtype=float)
+        a.setflags(write=False)
+        return a
 
     def __len__(self) -> int:
         return len(self.cylinders)

@@ -33,21 +33,22 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import j1, ndtri
+from scipy.special import ndtri
 
+from sonar_env.acoustics import kernels
 from sonar_env.acoustics.directivity import piston_directivity
 from sonar_env.acoustics.medium import Medium
 from sonar_env.acoustics.pulse import OVERSAMPLE, pulse_table
 from sonar_env.acoustics.rig import Rig
-from sonar_env.acoustics.shadowing import leg_transmission, segments_cross, strip_transmission
+from sonar_env.acoustics.shadowing import leg_transmission, segments_cross
 from sonar_env.geometry import Pose
 from sonar_env.scene import Scene
 
 #: A path is labelled shadowed when its two-way amplitude is below -10 dB (0.32) of the
 #: unshadowed echo: a pole 2.5-5 cm in front on the same axis takes it to -8..-13 dB per leg.
 SHADOW_THRESHOLD_DB = -10.0
-#: Where :meth:`EchoSimulator.acquire_batch` parks padding cylinders (bar frame, metres).
-_DUMMY_CENTER = (-10.0, 0.0)
+#: The noise bits of a noise-free capture.
+_NO_NOISE = np.zeros(0, dtype=np.uint16)
 
 
 @dataclass(frozen=True)
@@ -107,19 +108,18 @@ class EchoSimulator:
         self.taps = self.table.shape[1]
         self.n = r.n_transducers
         self.positions = r.position_array
-        self._px = self.positions[:, 0, None].copy()
-        self._py = self.positions[:, 1, None].copy()
+        self._px = np.ascontiguousarray(self.positions[:, 0])
+        self._py = np.ascontiguousarray(self.positions[:, 1])
         self.channel_amp = r.source_counts * r.channel_gains
-        self.stride = r.n_samples + self.taps
-        self._tap_index = np.arange(self.taps)
+        self._rate = r.sample_rate * self.oversample
         self._eye = np.eye(self.n, dtype=bool)
         self.background = self._crosstalk()
+        self._background_flat = self.background.reshape(-1)
         self._channel_cache: dict[int, NDArray[np.int64]] = {}
-        self._last_scene: tuple[Scene, NDArray[np.float64], NDArray[np.float64]] | None = None
-        self._window_cache: (
-            tuple[bytes, tuple[NDArray[np.int64], int, NDArray[np.int64]]] | None
-        ) = None
-        self._batch_scenes: dict[int, tuple[Scene, NDArray[np.float64], NDArray[np.float64]]] = {}
+        self._scenes: dict[
+            int, tuple[Scene, tuple[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
+        ] = {}
+        self._all_samples = np.arange(self.n * self.n * r.n_samples)
         self._lo = -float(r.full_scale)
         self._hi = float(r.full_scale - 1)
 
@@ -138,13 +138,9 @@ class EchoSimulator:
         Returns:
             Signed, quantised ADC counts as float64.
         """
-        ch, amp, delay = self.paths(scene, pose)
-        x = self._synthesize(ch, amp, delay, self.background)
-        if rng is not None and self.rig.noise_lsb > 0:
-            x += gaussian_noise(rng, x.shape, self.rig.noise_lsb)
-        np.rint(x, out=x)
-        np.clip(x, self._lo, self._hi, out=x)
-        return x
+        x = self._echo_sum(scene, pose).reshape(-1)
+        self._digitize(x, x, self._all_samples, rng)
+        return x.reshape(self.n, self.n, self.rig.n_samples)
 
     def acquire_batch(
         self,
@@ -155,10 +151,8 @@ class EchoSimulator:
     ) -> NDArray[np.float64]:
         """Captures of B scenes at once; capture b equals ``acquire(scenes[b], poses[b], rngs[b])``.
 
-        The cylinder geometry of all scenes is one padded computation (zero-amplitude
-        dummies behind the bar fill scenes to the largest obstacle count) and the synthesis
-        is one ``bincount``. Each capture's noise comes from its own generator, drawn exactly
-        as :meth:`acquire` draws it, so the generators end in the same state.
+        Each capture's noise comes from its own generator, drawn exactly as :meth:`acquire`
+        draws it, so the generators end in the same state.
 
         Args:
             scenes: One scene per capture.
@@ -177,203 +171,47 @@ class EchoSimulator:
                 "scenes, poses and rngs must have one entry per capture; "
                 f"got {B}, {len(poses)}, {len(rngs)}"
             )
-        ch, amp, delay = self._batch_paths(scenes, poses)
-        n_ch, n_samples = self.n * self.n, self.rig.n_samples
-        bg = self.background.reshape(-1)
+        size = self.n * self.n * self.rig.n_samples
         if samples is None:
-            flat = self._synthesize_flat(ch, amp, delay, B * n_ch).reshape(B, n_ch, self.stride)
-            x = flat[:, :, :n_samples].reshape(B, -1)
-            x += bg
+            picked = self._all_samples
         else:
-            # Bins for each channel's window of requested samples only (a third of a gated
-            # capture), widened by the pulse length so that no echo wraps into another.
-            window = self._sample_window(np.asarray(samples, dtype=np.int64))
-            flat = self._synthesize_flat(ch, amp, delay, B * n_ch, window)
-            x = flat.reshape(B, -1)[:, window[2]]
-            x += bg[samples]
-        size = n_ch * n_samples
-        if self.rig.noise_lsb > 0 and any(r is not None for r in rngs):
-            # gaussian_noise's draws, per capture and in order; looked up where needed only.
-            n_raw = -(-size // 4)
-            picked = np.zeros(x.shape, dtype=np.uint16)
-            pick = slice(0, size) if samples is None else samples
-            for b, rng in enumerate(rngs):
-                if rng is not None:
-                    picked[b] = rng.bit_generator.random_raw(n_raw).view(np.uint16)[pick]
-            noisy = np.array([r is not None for r in rngs])
-            noise = np.take(_normal_table(), picked)
-            noise *= np.float32(self.rig.noise_lsb)
-            if noisy.all():
-                x += noise
-            else:
-                x[noisy] += noise[noisy]
-        np.rint(x, out=x)
-        np.clip(x, self._lo, self._hi, out=x)
-        return x.reshape(B, self.n, self.n, n_samples) if samples is None else x
-
-    def _batch_paths(
-        self, scenes: Sequence[Scene], poses: Sequence[Pose]
-    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-        """Paths of B captures, channels numbered ``b * n_tx * n_rx + tx * n_rx + rx``."""
-        B, n_ch = len(scenes), self.n * self.n
-        if self.second_order or (self.walls and any(s.walls for s in scenes)):
-            # Walls and second order: scene by scene (still one synthesis for the batch).
-            parts = [self.paths(s, p) for s, p in zip(scenes, poses, strict=True)]
-            ch = np.concatenate([c + b * n_ch for b, (c, _, _) in enumerate(parts)])
-            amp = np.concatenate([a for _, a, _ in parts])
-            return ch, amp, np.concatenate([d for _, _, d in parts])
-        K = max((len(s) for s in scenes), default=0)
-        if K == 0:
-            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
-        world = np.zeros((B, K, 2))
-        radii = np.full((B, K), 0.0125)
-        valid = np.zeros((B, K), dtype=bool)
-        for b, scene in enumerate(scenes):
-            w, r = self._batch_scene_arrays(scene)
-            k = len(r)
-            world[b, :k] = w
-            radii[b, :k] = r
-            valid[b, :k] = True
-        # _to_bar, vectorised over the batch (the same operations, so the same bits).
-        heading = np.array([p.heading for p in poses])
-        c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
-        dx = world[:, :, 0] - np.array([p.x for p in poses])[:, None]
-        dy = world[:, :, 1] - np.array([p.y for p in poses])[:, None]
-        centers = np.empty((B, K, 2))
-        centers[:, :, 0] = dx * c + dy * s
-        centers[:, :, 1] = dy * c - dx * s
-        centers[~valid] = _DUMMY_CENTER  # behind the bar: no directivity, shadows nothing
-        geo = self._batch_legs(centers, radii, valid)
-        ux, uy, dist = geo["ux"], geo["uy"], geo["dist"]  # (B, n, K)
-        cos_bistatic = ux[:, :, None] * ux[:, None] + uy[:, :, None] * uy[:, None]  # (B, n, n, K)
-        cos_inc = np.sqrt(np.maximum(0.5 + 0.5 * cos_bistatic, 0.0))
-        a_cos = radii[:, None, None, :] * cos_inc
-        r1 = np.maximum(dist[:, :, None, :] - a_cos, 1e-3)
-        r2 = np.maximum(dist[:, None, :, :] - a_cos, 1e-3)
-        rho = a_cos * r1 / (a_cos + 2.0 * r1)
-        total = r1 + r2
-        amp = np.sqrt(rho / ((rho + r2) * r1 * total))
-        amp *= np.exp(-self.attenuation * total)
-        dt = geo["directivity"] * geo["transmission"]
-        amp *= dt[:, :, None, :] * dt[:, None, :, :]
-        amp *= self.channel_amp[:, :, None]
-        amp *= valid[:, None, None, :]
-        ch = np.repeat(np.arange(B * n_ch), K)
-        return ch, amp.ravel(), total.ravel() / self.c
-
-    def _batch_scene_arrays(self, scene: Scene) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        # A batch holds many scenes for many steps: keep their arrays (and the scenes, so
-        # that an id is not reused) until the cache grows past a few batches' worth.
-        cache = self._batch_scenes
-        hit = cache.get(id(scene))
-        if hit is not None and hit[0] is scene:
-            return hit[1], hit[2]
-        if len(cache) >= 4096:
-            cache.clear()
-        cache[id(scene)] = (scene, scene.centers, scene.radii)
-        return cache[id(scene)][1], cache[id(scene)][2]
-
-    def _batch_legs(
-        self, centers: NDArray[np.float64], radii: NDArray[np.float64], valid: NDArray[np.bool_]
-    ) -> dict[str, NDArray[np.float64]]:
-        """:meth:`_legs` over a padded batch of wall-free scenes, arrays (B, n, K)."""
-        dx = centers[:, None, :, 0] - self._px[None]  # (B, n, K)
-        dy = centers[:, None, :, 1] - self._py[None]
-        dist = np.hypot(dx, dy)
-        inv = 1.0 / dist
-        ux = dx * inv
-        uy = dy * inv
-        directivity = _leg_directivity(self.ka, ux, uy, dist, radii[:, None, :])
-        K = radii.shape[1]
-        uxk, uyk = ux[..., None], uy[..., None]
-        dxm, dym = dx[:, :, None, :], dy[:, :, None, :]
-        d1 = uxk * dxm + uyk * dym  # (B, n, k, m)
-        d2 = (dist - radii[:, None, :])[..., None] - d1
-        between = (d1 > 0.0) & (d2 > 0.0) & valid[:, None, None, :] & self._not_self(K)[None]
-        t = self._strip_product(d1, d2, uxk * dym - uyk * dxm, radii[:, None, None, :], between)
-        return {"dist": dist, "ux": ux, "uy": uy, "directivity": directivity, "transmission": t}
-
-    def _synthesize_flat(
-        self,
-        ch: NDArray[np.int64],
-        amp: NDArray[np.float64],
-        delay: NDArray[np.float64],
-        n_channels: int,
-        window: tuple[NDArray[np.int64], int, NDArray[np.int64]] | None = None,
-    ) -> NDArray[np.float64]:
-        """:meth:`_synthesize` for ``n_channels`` channels, flat (n_channels * stride,).
-
-        With a ``window`` (see :meth:`_sample_window`), each channel's bins are the window's.
-        """
-        n_samples = self.rig.n_samples
-        os_ = self.oversample
-        # Silent paths (padding, late echoes, poles behind the bar) add exact zeros: skip them.
-        m = np.rint(delay * (self.rig.sample_rate * os_)).astype(np.int64)
-        n0 = -(-m // os_)
-        audible = (amp != 0.0) & (n0 < n_samples)
-        if window is None:
-            length = self.stride
-            start = ch * length + n0
-        else:
-            # Echoes that start in a channel's window; the others miss every kept sample.
-            first, length, _ = window
-            offset = n0 - first[ch % (self.n * self.n)]
-            audible &= (offset >= 0) & (offset <= length - self.taps)
-            start = ch * length + offset
-        keep = np.flatnonzero(audible)
-        values = self.table[n0[keep] * os_ - m[keep]]
-        values *= amp[keep, None]
-        index = start[keep, None] + self._tap_index
-        flat = np.bincount(index.ravel(), weights=values.ravel(), minlength=n_channels * length)
-        return flat.astype(np.float64, copy=False)  # weighted bincount is float64 already
-
-    def _sample_window(
-        self, samples: NDArray[np.int64]
-    ) -> tuple[NDArray[np.int64], int, NDArray[np.int64]]:
-        """Per-channel bins covering ``samples``: (first start kept, bins per channel, where).
-
-        A channel's bins run from ``taps - 1`` before its first requested sample to its last
-        one, so every echo start ``n0`` in ``[start, start + length - taps]`` lands inside
-        and any other echo misses every requested sample. ``where`` indexes the requested
-        samples in a capture's ``(n_channels, length)`` bins.
-        """
-        key = samples.tobytes()
-        cached = self._window_cache
-        if cached is not None and cached[0] == key:
-            return cached[1]
-        n_ch, n_samples = self.n * self.n, self.rig.n_samples
-        channel, t = np.divmod(samples, n_samples)
-        first = np.full(n_ch, n_samples, dtype=np.int64)
-        last = np.full(n_ch, -1, dtype=np.int64)
-        np.minimum.at(first, channel, t)
-        np.maximum.at(last, channel, t)
-        start = first - (self.taps - 1)
-        length = int(np.max(last - start, initial=0)) + self.taps
-        where = channel * length + (t - start[channel])
-        window = (start, length, where)
-        self._window_cache = (key, window)
-        return window
+            picked = np.ascontiguousarray(samples, dtype=np.int64)
+            if picked.ndim != 1 or (picked.size and not 0 <= picked.min() <= picked.max() < size):
+                raise ValueError(f"samples must be flat indices in [0, {size}) of a capture")
+        out = np.empty((B, picked.size))
+        for b in range(B):
+            self._digitize(out[b], self._echo_sum(scenes[b], poses[b]).reshape(-1), picked, rngs[b])
+        return out.reshape(B, self.n, self.n, -1) if samples is None else out
 
     def expected(self, scene: Scene, pose: Pose) -> NDArray[np.float64]:
         """The noise-free echoes before crosstalk and the ADC, shape (n_tx, n_rx, n_samples)."""
-        ch, amp, delay = self.paths(scene, pose)
-        return self._synthesize(ch, amp, delay)
+        return self._echo_sum(scene, pose).reshape(self.n, self.n, self.rig.n_samples)
 
     def paths(
         self, scene: Scene, pose: Pose
     ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
         """Every echo path as (channel = tx * n_rx + rx, amplitude in counts, delay in s)."""
-        world, radii = self._scene_arrays(scene)
-        centers = self._to_bar(world, pose)
+        (wx, wy), radii = self._scene_arrays(scene)
+        centers = self._to_bar(wx, wy, pose)
         walls = self._walls_in_bar(scene, pose)
         parts = []
         if len(radii):
             geo = self._legs(centers, radii, walls)
-            parts.append(self._cylinder_paths(centers, radii, geo))
+            amp, delay = kernels.cylinder_paths(
+                geo["dist"],
+                geo["ux"],
+                geo["uy"],
+                geo["directivity"] * geo["transmission"],
+                radii,
+                self.channel_amp,
+                self.attenuation,
+                self.c,
+            )
+            parts.append((self._channels(len(radii)), amp.ravel(), delay.ravel()))
             if self.second_order and len(radii) > 1:
-                parts.append(self._second_order_paths(centers, radii, geo))
+                parts.append(self._second_order_paths(np.stack(centers, axis=1), radii, geo))
         if self.walls and walls[0].shape[0]:
-            parts.append(self._wall_paths(walls, centers, radii))
+            parts.append(self._wall_paths(walls, np.stack(centers, axis=1), radii))
         if len(parts) == 1:
             return parts[0]
         if not parts:
@@ -383,27 +221,92 @@ class EchoSimulator:
         delay = np.concatenate([p[2] for p in parts])
         return ch, amp, delay
 
-    def _scene_arrays(self, scene: Scene) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        # Scenes are immutable: the env reads one scene for many steps, so keep the last
-        # one's arrays (holding the scene keeps its id from being reused).
-        cached = self._last_scene
-        if cached is not None and cached[0] is scene:
-            return cached[1], cached[2]
+    def _echo_sum(self, scene: Scene, pose: Pose) -> NDArray[np.float64]:
+        """The noise-free echoes, (n_tx * n_rx, n_samples), in a new array."""
+        out = np.zeros((self.n * self.n, self.rig.n_samples))
+        if self.second_order or (self.walls and scene.walls):
+            ch, amp, delay = self.paths(scene, pose)
+            kernels.synthesize(out, ch, amp, delay, self.table, self._rate, self.oversample)
+            return out
+        # The common case, poles only: the whole path computation is one compiled call.
+        (wx, wy), radii = self._scene_arrays(scene)
+        cx, cy = self._to_bar(wx, wy, pose)
+        kernels.first_order_capture(
+            out,
+            cx,
+            cy,
+            radii,
+            self._px,
+            self._py,
+            self.ka,
+            self.wavelength,
+            self.channel_amp,
+            self.attenuation,
+            self.c,
+            self.table,
+            self._rate,
+            self.oversample,
+        )
+        return out
+
+    def _digitize(
+        self,
+        out: NDArray[np.float64],
+        echoes: NDArray[np.float64],
+        samples: NDArray[np.int64],
+        rng: np.random.Generator | None,
+    ) -> None:
+        """``out[i]``: sample ``samples[i]`` of the flat ``echoes`` through the rig and ADC.
+
+        The noise bits are drawn for the whole capture, as :func:`gaussian_noise` draws
+        them, so a generator ends in the same state whichever samples are kept.
+        """
+        size = echoes.size
+        bits = _NO_NOISE
+        if rng is not None and self.rig.noise_lsb > 0:
+            bits = rng.bit_generator.random_raw(-(-size // 4)).view(np.uint16)
+        kernels.digitize(
+            out,
+            echoes,
+            samples,
+            self._background_flat,
+            bits,
+            _normal_table(),
+            self.rig.noise_lsb,
+            self._lo,
+            self._hi,
+        )
+
+    def _scene_arrays(
+        self, scene: Scene
+    ) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]:
+        """``(x, y), radii`` of the poles, contiguous, cached per scene.
+
+        Scenes are immutable: an env reads one scene for many steps, and a batch a few
+        hundred. The cache holds the scenes themselves, so that an id is not reused while
+        its entry lives; it is emptied when it grows past a few batches' worth.
+        """
+        cache = self._scenes
+        hit = cache.get(id(scene))
+        if hit is not None and hit[0] is scene:
+            return hit[1], hit[2]
+        if len(cache) >= 4096:
+            cache.clear()
         world = scene.centers
-        radii = scene.radii
-        self._last_scene = (scene, world, radii)
-        return world, radii
+        xy = (np.ascontiguousarray(world[:, 0]), np.ascontiguousarray(world[:, 1]))
+        radii = np.ascontiguousarray(scene.radii, dtype=np.float64)
+        cache[id(scene)] = (scene, xy, radii)
+        return xy, radii
 
     @staticmethod
-    def _to_bar(world: NDArray[np.float64], pose: Pose) -> NDArray[np.float64]:
+    def _to_bar(
+        wx: NDArray[np.float64], wy: NDArray[np.float64], pose: Pose
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         # Pose.to_bar, without building the rotation matrix on every call.
         c, s = math.cos(pose.heading), math.sin(pose.heading)
-        dx = world[:, 0] - pose.x
-        dy = world[:, 1] - pose.y
-        out = np.empty_like(world)
-        out[:, 0] = dx * c + dy * s
-        out[:, 1] = dy * c - dx * s
-        return out
+        dx = wx - pose.x
+        dy = wy - pose.y
+        return dx * c + dy * s, dy * c - dx * s
 
     def occlusion(self, scene: Scene, pose: Pose) -> Occlusion:
         """Shadowing labels of every pole, from the transmission the echoes use."""
@@ -411,8 +314,8 @@ class EchoSimulator:
         if n_cyl == 0:
             empty = np.zeros((self.n, self.n, 0))
             return Occlusion(empty, empty.astype(bool), np.zeros(0, dtype=bool))
-        world, radii = self._scene_arrays(scene)
-        geo = self._legs(self._to_bar(world, pose), radii, self._walls_in_bar(scene, pose))
+        (wx, wy), radii = self._scene_arrays(scene)
+        geo = self._legs(self._to_bar(wx, wy, pose), radii, self._walls_in_bar(scene, pose))
         t = geo["transmission"]
         gain = t[:, None, :] * t[None, :, :]
         shadowed_paths = gain < 10.0 ** (SHADOW_THRESHOLD_DB / 20.0)
@@ -431,83 +334,22 @@ class EchoSimulator:
 
     def _legs(
         self,
-        centers: NDArray[np.float64],
+        centers: tuple[NDArray[np.float64], NDArray[np.float64]],
         radii: NDArray[np.float64],
         walls: tuple[NDArray[np.float64], NDArray[np.float64]],
     ) -> dict[str, NDArray[np.float64]]:
         """Ranges, directions, directivity and shadowing of transducer -> pole legs."""
-        dx = centers[:, 0] - self._px  # (n, K)
-        dy = centers[:, 1] - self._py
-        dist = np.hypot(dx, dy)
-        inv = 1.0 / dist
-        ux = dx * inv
-        uy = dy * inv
-        directivity = _leg_directivity(self.ka, ux, uy, dist, radii)
-        # Leg t -> reflection point of k, and every pole m as a strip across it; only the
-        # (t, k, m) with m between the leg's ends need the Fresnel integrals.
-        uxk, uyk = ux[:, :, None], uy[:, :, None]
-        dxm, dym = dx[:, None, :], dy[:, None, :]
-        d1 = uxk * dxm + uyk * dym  # (n, k, m): distance along the leg
-        d2 = (dist - radii)[:, :, None] - d1
-        between = (d1 > 0.0) & (d2 > 0.0) & self._not_self(len(radii))
-        t = self._strip_product(d1, d2, uxk * dym - uyk * dxm, radii, between)
+        cx, cy = centers
+        dist, ux, uy, directivity, t = kernels.legs(
+            cx, cy, radii, self._px, self._py, self.ka, self.wavelength
+        )
         if walls[0].shape[0]:
             start = np.broadcast_to(self.positions[:, None, :], (*dist.shape, 2))
-            end = centers[None] - radii[None, :, None] * np.stack([ux, uy], axis=-1)
+            end = np.stack([cx, cy], axis=1)[None] - radii[None, :, None] * np.stack(
+                [ux, uy], axis=-1
+            )
             t = np.where(segments_cross(start, end, *walls), 0.0, t)
         return {"dist": dist, "ux": ux, "uy": uy, "directivity": directivity, "transmission": t}
-
-    def _strip_product(
-        self,
-        d1: NDArray[np.float64],
-        d2: NDArray[np.float64],
-        h: NDArray[np.float64],
-        radii: NDArray[np.float64],
-        between: NDArray[np.bool_],
-    ) -> NDArray[np.float64]:
-        """Transmission of each leg: the product over poles m (last axis) of their strips.
-
-        ``d1``/``d2`` are the distances along the leg before/after m, ``h`` the signed
-        clearance of m's centre, ``radii`` m's radius (broadcast to ``d1``); only the legs
-        with m ``between`` their ends need the Fresnel integrals.
-        """
-        idx = np.flatnonzero(between)
-        if not idx.size:
-            return np.ones(d1.shape[:-1])
-        d1b = d1.ravel()[idx]
-        d2b = d2.ravel()[idx]
-        hb = h.ravel()[idx]
-        ab = np.broadcast_to(radii, d1.shape).ravel()[idx]
-        scale = np.sqrt((d1b + d2b) / (d1b * d2b) * (2.0 / self.wavelength))
-        strip = np.ones(d1.size)
-        strip[idx] = strip_transmission((hb - ab) * scale, (hb + ab) * scale)
-        return strip.reshape(d1.shape).prod(axis=-1)
-
-    @staticmethod
-    @lru_cache(maxsize=64)
-    def _not_self(k: int) -> NDArray[np.bool_]:
-        return ~np.eye(k, dtype=bool)[None]
-
-    def _cylinder_paths(
-        self,
-        centers: NDArray[np.float64],
-        radii: NDArray[np.float64],
-        geo: dict[str, NDArray[np.float64]],
-    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-        ux, uy, dist = geo["ux"], geo["uy"], geo["dist"]
-        cos_bistatic = ux[:, None] * ux[None] + uy[:, None] * uy[None]
-        cos_inc = np.sqrt(np.maximum(0.5 + 0.5 * cos_bistatic, 0.0))
-        a_cos = radii * cos_inc
-        r1 = np.maximum(dist[:, None, :] - a_cos, 1e-3)
-        r2 = np.maximum(dist[None, :, :] - a_cos, 1e-3)
-        rho = a_cos * r1 / (a_cos + 2.0 * r1)  # 1/rho = 1/r1 + 2/(a cos i)
-        total = r1 + r2
-        amp = np.sqrt(rho / ((rho + r2) * r1 * total))
-        amp *= np.exp(-self.attenuation * total)
-        dt = geo["directivity"] * geo["transmission"]
-        amp *= dt[:, None, :] * dt[None, :, :]
-        amp *= self.channel_amp[:, :, None]
-        return self._channels(len(radii)), amp.ravel(), total.ravel() / self.c
 
     def _channels(self, per_channel: int) -> NDArray[np.int64]:
         """Channel index of each path when every channel has ``per_channel`` paths."""
@@ -595,33 +437,6 @@ class EchoSimulator:
         return ch, amp.ravel(), total.ravel() / self.c
 
     # -------------------------------------------------------------- synthesis
-    def _synthesize(
-        self,
-        ch: NDArray[np.int64],
-        amp: NDArray[np.float64],
-        delay: NDArray[np.float64],
-        background: NDArray[np.float64] | None = None,
-    ) -> NDArray[np.float64]:
-        n_samples = self.rig.n_samples
-        os_ = self.oversample
-        m = np.rint(delay * (self.rig.sample_rate * os_)).astype(np.int64)
-        n0 = -(-m // os_)
-        phase = n0 * os_ - m
-        # Echoes past the record write nowhere: their start is clamped into the padding.
-        late = n0 >= n_samples
-        if late.any():
-            n0[late] = n_samples
-            amp = amp * ~late
-        start = ch * self.stride + n0
-        index = start[:, None] + self._tap_index
-        values = self.table[phase]
-        values *= amp[:, None]
-        flat = np.bincount(
-            index.ravel(), weights=values.ravel(), minlength=self.n * self.n * self.stride
-        ).astype(np.float64, copy=False)  # weighted bincount is float64 already
-        out = flat.reshape(self.n, self.n, self.stride)[:, :, :n_samples]
-        return out + background if background is not None else out.copy()
-
     def _crosstalk(self) -> NDArray[np.float64]:
         """Deterministic background: drive feedthrough on tx == rx, coupling at d / c."""
         r = self.rig
@@ -632,31 +447,12 @@ class EchoSimulator:
             r.feedthrough_level,
             r.crosstalk_level * nearest / np.where(self._eye, 1.0, d),
         )
-        amp = (level * r.full_scale).ravel()
+        out = np.zeros((self.n * self.n, r.n_samples))
         ch = np.arange(self.n * self.n)
-        return self._synthesize(ch, amp, d.ravel() / self.c)
-
-
-def _leg_directivity(
-    ka: float,
-    ux: NDArray[np.float64],
-    uy: NDArray[np.float64],
-    dist: NDArray[np.float64],
-    radii: NDArray[np.float64],
-) -> NDArray[np.float64]:
-    """Piston directivity of each transducer -> pole leg (directivity.py, inlined for speed).
-
-    sin(theta) = |uy| for a +x-facing face; a pole behind the face, or one the transducer
-    stands inside, gets 0.
-    """
-    x = np.abs(uy)
-    x *= ka
-    np.maximum(x, 1e-8, out=x)
-    directivity = j1(x)
-    directivity *= 2.0
-    directivity /= x
-    directivity *= (ux > 0.0) & (dist > radii)
-    return directivity
+        amp = (level * r.full_scale).ravel()
+        delay = d.ravel() / self.c
+        kernels.synthesize(out, ch, amp, delay, self.table, self._rate, self.oversample)
+        return out.reshape(self.n, self.n, r.n_samples)
 
 
 @lru_cache(maxsize=1)

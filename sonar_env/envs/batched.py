@@ -13,8 +13,9 @@ from numpy.typing import NDArray
 
 from recon.baseband import _polyphase
 from sonar_env.acoustics.simulator import _cached
-from sonar_env.envs.sonar_mapping import SonarMappingEnv
+from sonar_env.envs.sonar_mapping import SonarMappingEnv, encode_maps
 from sonar_env.geometry import Pose
+from sonar_env.mapping import fuse_batch
 from sonar_env.robot import Action, motion_cost
 from sonar_env.scene import Scene
 
@@ -192,19 +193,12 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self.log_odds = np.zeros((n, self._n_cells))
         self.views = np.zeros((n, self._n_cells), dtype=np.int32)
         self.hits = np.zeros((n, self._n_cells), dtype=np.int32)
-        self._mark = np.zeros(n * self._n_cells, dtype=bool)
         self._near_any = np.zeros((n, self._n_cells), dtype=bool)
         self._no_cell = n * self._n_cells  # index of a padding cell past the last map
         # Cells around an obstacle's cell that can lie within the resolve tolerance.
         m = math.ceil(env.resolve_tolerance / world.resolution) + 1
         dj, di = np.meshgrid(np.arange(-m, m + 1), np.arange(-m, m + 1), indexing="ij")
         self._near_window = (di.reshape(-1), dj.reshape(-1))
-        # A fixed window of world cells around the ROI centre's cell covers the footprint at
-        # any heading: the half-diagonal of the ROI plus a cell either side.
-        half = math.hypot(roi.rows * roi.pitch, roi.cols * roi.pitch) / 2.0
-        h = math.ceil(half / world.resolution) + 1
-        dj, di = np.meshgrid(np.arange(-h, h + 1), np.arange(-h, h + 1), indexing="ij")
-        self._window = (di.reshape(-1), dj.reshape(-1))
 
     def _alloc_obstacles(self, k: int) -> None:
         """Per-obstacle arrays padded to ``k`` obstacles (grown when a scene has more)."""
@@ -389,9 +383,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             target = env.robot.target_continuous(pose, np.asarray(action))
         reached = true_pose
         if target != pose:
-            dx, dy = pose.to_bar([target.x, target.y])
-            dh = target.heading - pose.heading
-            reached = env.robot.execute(true_pose.compose(float(dx), float(dy), dh), env.np_random)
+            reached = env.robot.execute(true_pose.compose(*pose.relative(target)), env.np_random)
         return target, reached
 
     def _move(
@@ -452,71 +444,19 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._fuse(idx, supports)
 
     def _fuse(self, idx: NDArray[np.int64], supports: list[NDArray[np.int64]]) -> None:
-        """OccupancyMap.fuse for the sub-envs ``idx`` at once (see sonar_env.mapping)."""
-        B, roi, world, cfg = len(idx), self.roi, self.world, self._fusion
-        nx, ny, N = self._nx, self._ny, self._n_cells
-        x = np.array([self._pose[i].x for i in idx])
-        y = np.array([self._pose[i].y for i in idx])
-        heading = np.array([self._pose[i].heading for i in idx])
-        c, s = np.cos(heading), np.sin(heading)
-        cx, cy = roi.center
-        x0, y0 = world.origin
-        res = world.resolution
-        # World cells of the window around the ROI centre (bar (cx, cy) in world coordinates).
-        ic = np.floor((x + c * cx - s * cy - x0) / res).astype(np.int64)
-        jc = np.floor((y + s * cx + c * cy - y0) / res).astype(np.int64)
-        di, dj = self._window
-        ii, jj = ic[:, None] + di, jc[:, None] + dj
-        ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
-        cells = np.where(ok, jj * nx + ii, 0)
-        pts = self._centers[cells]  # (B, W, 2)
-        dx, dy = pts[..., 0] - x[:, None], pts[..., 1] - y[:, None]
-        bx = dx * c[:, None] + dy * s[:, None]
-        by = dy * c[:, None] - dx * s[:, None]
-        r = np.floor((bx - cx) / roi.pitch + roi.rows / 2.0)
-        q = np.floor((by - cy) / roi.pitch + roi.cols / 2.0)
-        inside = ok & (r >= 0) & (r < roi.rows) & (q >= 0) & (q < roi.cols)
-        # The footprint as flat lists: sub-env row and map-wide cell index of each cell.
-        row, col = np.nonzero(inside)
-        cells = cells[row, col] + idx[row] * N
-        bx, by = bx[row, col], by[row, col]
-        free = np.ones(len(cells), dtype=bool)
-        lo, views = self.log_odds.reshape(-1), self.views.reshape(-1)
-        A = max((len(sp) for sp in supports), default=0)
-        if A:
-            # Detections, padded to the most atoms of any reading.
-            det = np.zeros((B, A), dtype=np.int64)
-            has = np.zeros((B, A), dtype=bool)
-            for b, sp in enumerate(supports):
-                det[b, : len(sp)] = sp
-                has[b, : len(sp)] = True
-            dbar = self._roi_centers[det]  # (B, A, 2)
-            dbx, dby = dbar[..., 0], dbar[..., 1]
-            # in_shadow: behind a detection and within its bearing cone, seen from the bar.
-            r_p, a_p = np.hypot(bx, by), np.arctan2(by, bx)
-            r_d, a_d = np.hypot(dbx, dby), np.arctan2(dby, dbx)
-            half = (self._obstacle_radius + 0.5 * roi.pitch) / r_d + cfg.shadow_margin
-            behind = r_p[:, None] > (r_d + 0.5 * roi.pitch)[row]
-            close = np.abs(a_p[:, None] - a_d[row]) < half[row]
-            free = ~np.any(behind & close & has[row], axis=1)
-            # Hit cells: the world cells holding detection centres (distinct per sub-env).
-            wx = dbx * c[:, None] - dby * s[:, None] + x[:, None]
-            wy = dbx * s[:, None] + dby * c[:, None] + y[:, None]
-            hi = np.floor((wx - x0) / res).astype(np.int64)
-            hj = np.floor((wy - y0) / res).astype(np.int64)
-            hit_ok = has & (hi >= 0) & (hi < nx) & (hj >= 0) & (hj < ny)
-            hit = np.unique((hj * nx + hi + (idx * N)[:, None])[hit_ok])
-            self._mark[hit] = True
-            free &= ~self._mark[cells]
-            self._mark[hit] = False
-            lo[hit] += cfg.hit
-            views[hit] += 1
-            self.hits.reshape(-1)[hit] += 1
-        free_cells = cells[free]
-        lo[free_cells] += cfg.miss
-        views[free_cells] += 1
-        # Cells of the other sub-envs are within the clamp already: clipping leaves them.
-        np.clip(self.log_odds, -cfg.clamp, cfg.clamp, out=self.log_odds)
+        """OccupancyMap.fuse for the sub-envs ``idx``: one compiled call for the batch."""
+        fuse_batch(
+            self.log_odds,
+            self.views,
+            self.hits,
+            idx,
+            [self._pose[i] for i in idx],
+            [self._roi_centers[sp] for sp in supports],
+            self.world,
+            self.roi,
+            self._fusion,
+            self._obstacle_radius,
+        )
 
     def _score(self) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
         """score_map of every sub-env: resolved obstacles (padded) and false-positive cells."""
@@ -560,14 +500,14 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     # ------------------------------------------------------------------ observation, info
     def _observation(self) -> dict[str, NDArray[Any]]:
         n, ny, nx = self.num_envs, self._ny, self._nx
-        occ = 1.0 / (1.0 + np.exp(-self.log_odds))
-        seen = np.minimum(self.views, 15)
         if self._as_image:
-            obs: dict[str, NDArray[Any]] = {
-                "occupancy": np.rint(occ * 255.0).astype(np.uint8).reshape(n, 1, ny, nx),
-                "observed": (seen * 17).astype(np.uint8).reshape(n, 1, ny, nx),
-            }
+            occupancy = np.empty((n, 1, ny, nx), np.uint8)
+            observed = np.empty((n, 1, ny, nx), np.uint8)
+            encode_maps(self.log_odds.reshape(-1), self.views.reshape(-1), occupancy, observed)
+            obs: dict[str, NDArray[Any]] = {"occupancy": occupancy, "observed": observed}
         else:
+            occ = 1.0 / (1.0 + np.exp(-self.log_odds))
+            seen = np.minimum(self.views, 15)
             obs = {
                 "occupancy": occ.astype(np.float32),
                 "observed": (seen / 15.0).astype(np.float32),

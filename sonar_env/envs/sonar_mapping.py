@@ -10,6 +10,7 @@ from typing import Any, Literal, cast
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 from numpy.typing import NDArray
 
 from recon import RoiGrid, SensingMatrix
@@ -18,7 +19,7 @@ from sonar_env.backends.base import AcquisitionBackend
 from sonar_env.backends.simulated import SimulatedBackend
 from sonar_env.envs.rewards import RewardConfig, RewardName, infogain_reward, shadow_reward
 from sonar_env.geometry import Pose
-from sonar_env.mapping import FusionConfig, OccupancyMap, WorldGrid, score_map
+from sonar_env.mapping import FusionConfig, OccupancyMap, WorldGrid
 from sonar_env.robot import Action, MotionConfig, Robot, motion_cost
 from sonar_env.scenarios import DIFFICULTIES, Scenario, ScenarioConfig, ScenarioGenerator
 from sonar_env.scene import Scene
@@ -334,10 +335,8 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             # error); the map is built at the believed pose, as on a real robot.
             reached = self.true_pose
             if target != self.pose:
-                dx, dy = self.pose.to_bar([target.x, target.y])
-                dh = target.heading - self.pose.heading
                 reached = self.robot.execute(
-                    self.true_pose.compose(float(dx), float(dy), dh), self.np_random
+                    self.true_pose.compose(*self.pose.relative(target)), self.np_random
                 )
             self._blocked = not self.robot.allowed(reached, self.scene, self.world)
             if not self._blocked and target != self.pose:
@@ -420,6 +419,8 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
     def _check_action(self, action: Any) -> Any:
         if self.action_type == "continuous":
             return np.asarray(action, dtype=float)
+        if type(action) in (int, np.int64) and 0 <= action < len(Action):
+            return int(action)  # what Discrete.sample and SB3 give: no array round trip
         a = np.asarray(action)
         if a.shape != () or a.dtype.kind not in "iu" or not 0 <= int(a) < len(Action):
             raise ValueError(
@@ -445,7 +446,7 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         )
 
     def _score(self) -> tuple[NDArray[np.bool_], int]:
-        s = score_map(self.map.occupied_points(), self.scene.centers, self.resolve_tolerance)
+        s = self.map.score(self.scene.centers, self.resolve_tolerance)
         return s.resolved, s.false_positive_cells
 
     def _mapping_reward(self, final: bool, entropy_before: float) -> float:
@@ -470,14 +471,17 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         return value
 
     def _observation(self) -> dict[str, NDArray[Any]]:
-        occ = self.map.probability
-        seen = np.minimum(self.map.views, 15)
         if self._as_image:
-            obs: dict[str, NDArray[Any]] = {
-                "occupancy": np.rint(occ * 255.0).astype(np.uint8)[None],
-                "observed": (seen * 17).astype(np.uint8)[None],
-            }
+            ny, nx = self.world.shape
+            occupancy = np.empty((1, ny, nx), np.uint8)
+            observed = np.empty((1, ny, nx), np.uint8)
+            encode_maps(
+                self.map.log_odds.reshape(-1), self.map.views.reshape(-1), occupancy, observed
+            )
+            obs: dict[str, NDArray[Any]] = {"occupancy": occupancy, "observed": observed}
         else:
+            occ = self.map.probability
+            seen = np.minimum(self.map.views, 15)
             obs = {
                 "occupancy": occ.astype(np.float32).reshape(-1),
                 "observed": (seen / 15.0).astype(np.float32).reshape(-1),
@@ -547,3 +551,23 @@ def _fit(difficulty: ScenarioConfig, preset: ScenarioConfig) -> ScenarioConfig:
         n_obstacles=n,
         min_shadowed=shadowed,
     )
+
+
+@njit(cache=True, nogil=True)
+def encode_maps(
+    log_odds: NDArray[np.float64],
+    views: NDArray[np.int32],
+    occupancy: NDArray[np.uint8],
+    observed: NDArray[np.uint8],
+) -> None:  # pragma: no cover (compiled)
+    """The image observation of flat maps, into ``occupancy`` and ``observed`` (any shape).
+
+    Occupancy probability times 255, rounded half to even as ``np.rint``; views times 17,
+    saturating at 15 views (255).
+    """
+    occ = occupancy.reshape(-1)
+    seen = observed.reshape(-1)
+    for i in range(log_odds.size):
+        p = 1.0 / (1.0 + np.exp(-log_odds[i]))  # OccupancyMap.probability
+        occ[i] = np.uint8(np.rint(p * 255.0))
+        seen[i] = np.uint8(min(views[i], 15) * 17)

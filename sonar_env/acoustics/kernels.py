@@ -1,0 +1,243 @@
+"""Compiled loops of the simulator: leg geometry, cylinder echoes, synthesis and the ADC.
+
+A capture of a few poles is a few hundred echo paths on arrays of 4 x 4 x K elements: in
+numpy that is some hundred calls of a few microseconds each, dominated by call overhead.
+These numba kernels do the same arithmetic in a handful of calls. They are the only
+implementation of that arithmetic: :class:`~sonar_env.acoustics.simulator.EchoSimulator`
+calls them for every scene (walls and second-order paths are added on top in numpy), so a
+capture is the same whichever way it is asked for, one at a time or in a batch.
+
+``cache=True`` stores the machine code beside this module: the first import on a machine
+compiles (a few seconds), later ones load it.
+
+The physics is documented in :mod:`sonar_env.acoustics.simulator` and
+:mod:`sonar_env.acoustics.shadowing`; the comments here only say how it is computed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from sonar_env.acoustics.special import fresnel, j1
+
+
+@njit(cache=True, nogil=True)
+def strip(v1: float, v2: float) -> float:  # pragma: no cover (compiled)
+    """:func:`sonar_env.acoustics.shadowing.strip_transmission` of one strip."""
+    s1, c1 = fresnel(v1)
+    s2, c2 = fresnel(v2)
+    dc = c2 - c1
+    ds = s2 - s1
+    re = 1.0 - 0.5 * (dc + ds)
+    im = 0.5 * (dc - ds)
+    return min(np.sqrt(re * re + im * im), 1.0)
+
+
+@njit(cache=True, nogil=True)
+def legs(
+    cx: NDArray[np.float64],
+    cy: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    ka: float,
+    wavelength: float,
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+]:  # pragma: no cover (compiled)
+    """Transducer -> pole legs: range, direction, directivity and strip transmission.
+
+    Args:
+        cx: Pole centres along the bar's x (K,).
+        cy: Pole centres along the bar's y (K,).
+        radii: Pole radii (K,).
+        px: Transducer positions along x (n,).
+        py: Transducer positions along y (n,).
+        ka: Wavenumber times aperture radius.
+        wavelength: Acoustic wavelength, metres.
+
+    Returns:
+        ``dist, ux, uy, directivity, transmission``, each (n, K). The transmission is the
+        product over the other poles of their Fresnel strips across the leg (to the
+        reflection point, ``radius`` short of the centre); walls are not included.
+    """
+    n, k_ = px.size, cx.size
+    dx = np.empty((n, k_))
+    dy = np.empty((n, k_))
+    dist = np.empty((n, k_))
+    ux = np.empty((n, k_))
+    uy = np.empty((n, k_))
+    directivity = np.empty((n, k_))
+    for t in range(n):
+        for k in range(k_):
+            dx[t, k] = cx[k] - px[t]
+            dy[t, k] = cy[k] - py[t]
+            d = np.hypot(dx[t, k], dy[t, k])
+            inv = 1.0 / d
+            dist[t, k] = d
+            ux[t, k] = dx[t, k] * inv
+            uy[t, k] = dy[t, k] * inv
+            # Baffled piston, sin(theta) = |uy| for the +x-facing face; a pole behind the
+            # face, or one the transducer stands inside, gets 0.
+            x = max(abs(uy[t, k]) * ka, 1e-8)
+            front = ux[t, k] > 0.0 and d > radii[k]
+            directivity[t, k] = j1(x) * 2.0 / x if front else 0.0
+    transmission = np.ones((n, k_))
+    two_over_lambda = 2.0 / wavelength
+    for t in range(n):
+        for k in range(k_):
+            along = dist[t, k] - radii[k]
+            product = 1.0
+            for m in range(k_):
+                if m == k:
+                    continue
+                d1 = ux[t, k] * dx[t, m] + uy[t, k] * dy[t, m]  # distance along the leg
+                d2 = along - d1
+                if d1 > 0.0 and d2 > 0.0:
+                    h = ux[t, k] * dy[t, m] - uy[t, k] * dx[t, m]  # signed clearance
+                    scale = np.sqrt((d1 + d2) / (d1 * d2) * two_over_lambda)
+                    product *= strip((h - radii[m]) * scale, (h + radii[m]) * scale)
+            transmission[t, k] = product
+    return dist, ux, uy, directivity, transmission
+
+
+@njit(cache=True, nogil=True)
+def cylinder_paths(
+    dist: NDArray[np.float64],
+    ux: NDArray[np.float64],
+    uy: NDArray[np.float64],
+    gain: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    channel_amp: NDArray[np.float64],
+    attenuation: float,
+    c: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # pragma: no cover (compiled)
+    """First-order pole echoes: amplitude (counts) and delay (s) of each (tx, rx, pole).
+
+    Args:
+        dist: Leg ranges (n, K).
+        ux: Leg directions, x (n, K).
+        uy: Leg directions, y (n, K).
+        gain: One-way leg gain, directivity times transmission (n, K).
+        radii: Pole radii (K,).
+        channel_amp: Source counts times channel gain (n, n).
+        attenuation: Amplitude absorption, 1/m.
+        c: Speed of sound, m/s.
+
+    Returns:
+        ``amp, delay``, each (n, n, K), channel ``tx * n + rx``.
+    """
+    n, k_ = dist.shape
+    amp = np.empty((n, n, k_))
+    delay = np.empty((n, n, k_))
+    for i in range(n):
+        for j in range(n):
+            for k in range(k_):
+                cos_bistatic = ux[i, k] * ux[j, k] + uy[i, k] * uy[j, k]
+                a_cos = radii[k] * np.sqrt(max(0.5 + 0.5 * cos_bistatic, 0.0))
+                r1 = max(dist[i, k] - a_cos, 1e-3)
+                r2 = max(dist[j, k] - a_cos, 1e-3)
+                rho = a_cos * r1 / (a_cos + 2.0 * r1)  # 1/rho = 1/r1 + 2/(a cos i)
+                total = r1 + r2
+                a = np.sqrt(rho / ((rho + r2) * r1 * total))
+                a *= np.exp(-attenuation * total)
+                a *= gain[i, k] * gain[j, k]
+                amp[i, j, k] = a * channel_amp[i, j]
+                delay[i, j, k] = total / c
+    return amp, delay
+
+
+@njit(cache=True, nogil=True)
+def synthesize(
+    out: NDArray[np.float64],
+    channel: NDArray[np.int64],
+    amp: NDArray[np.float64],
+    delay: NDArray[np.float64],
+    table: NDArray[np.float64],
+    rate: float,
+    oversample: int,
+) -> None:  # pragma: no cover (compiled)
+    """Add the two-way pulse of every path into ``out`` (n_channels, n_samples), in place.
+
+    Each path's delay is rounded to the table's sub-sample grid (``rate`` is the sample rate
+    times ``oversample``); its pulse starts at the first whole sample at or after it. Silent
+    paths and the part of a pulse past the record are skipped.
+    """
+    n_samples, taps = out.shape[1], table.shape[1]
+    for p in range(amp.size):
+        a = amp[p]
+        if a == 0.0:
+            continue
+        m = np.int64(np.rint(delay[p] * rate))
+        n0 = -(-m // oversample)
+        if n0 >= n_samples:
+            continue
+        row = table[n0 * oversample - m]
+        ch = channel[p]
+        for tap in range(min(taps, n_samples - n0)):
+            out[ch, n0 + tap] += a * row[tap]
+
+
+@njit(cache=True, nogil=True)
+def digitize(
+    out: NDArray[np.float64],
+    echoes: NDArray[np.float64],
+    samples: NDArray[np.int64],
+    background: NDArray[np.float64],
+    noise_bits: NDArray[np.uint16],
+    normal: NDArray[np.float32],
+    sigma: float,
+    lo: float,
+    hi: float,
+) -> None:  # pragma: no cover (compiled)
+    """The rig and the ADC: ``out[i]`` is flat sample ``samples[i]`` of the capture.
+
+    Background, noise, rounding to whole counts and clipping to the ADC's range. ``out``
+    may be ``echoes`` itself when ``samples`` is every index. ``noise_bits`` (one per
+    sample of the whole capture, or empty for a noise-free capture) index ``normal``, the
+    inverse-CDF table of :func:`sonar_env.acoustics.simulator.gaussian_noise`, which draws
+    the same bits; the noise is float32 as there.
+    """
+    noisy = noise_bits.size > 0
+    s32 = np.float32(sigma)
+    for i in range(samples.size):
+        k = samples[i]
+        v = echoes[k] + background[k]
+        if noisy:
+            v += np.float64(normal[noise_bits[k]] * s32)
+        out[i] = min(max(np.rint(v), lo), hi)
+
+
+@njit(cache=True, nogil=True)
+def first_order_capture(
+    out: NDArray[np.float64],
+    cx: NDArray[np.float64],
+    cy: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    ka: float,
+    wavelength: float,
+    channel_amp: NDArray[np.float64],
+    attenuation: float,
+    c: float,
+    table: NDArray[np.float64],
+    rate: float,
+    oversample: int,
+) -> None:  # pragma: no cover (compiled)
+    """The pole echoes of a wall-free scene added into ``out`` (n * n, n_samples): one call."""
+    if cx.size == 0:
+        return
+    dist, ux, uy, directivity, transmission = legs(cx, cy, radii, px, py, ka, wavelength)
+    amp, delay = cylinder_paths(
+        dist, ux, uy, directivity * transmission, radii, channel_amp, attenuation, c
+    )
+    k_ = cx.size
+    channel = np.repeat(np.arange(out.shape[0]), k_)
+    synthesize(out, channel, amp.ravel(), delay.ravel(), table, rate, oversample)
