@@ -70,6 +70,26 @@ class AcquisitionBackend(abc.ABC):
             The capture.
         """
 
+    def acquire_samples(
+        self, pose: Pose, samples: NDArray[np.int64], rng: np.random.Generator | None = None
+    ) -> NDArray[np.float64]:
+        """Only some samples of a capture: ``acquire(pose, rng).echoes.reshape(-1)[samples]``.
+
+        A reconstruction reads only the samples of its range gate (about a third of a
+        capture for the default ROI). A backend that can produce just those (the simulator;
+        a board whose firmware sends a window) overrides this; the default takes a whole
+        capture and picks them, so every backend supports it.
+
+        Args:
+            pose: Where the bar is in the world.
+            samples: Flat indices into a capture, ``(tx * n_rx + rx) * n_samples + sample``.
+            rng: Source of randomness for simulated noise; hardware ignores it.
+
+        Returns:
+            The picked samples in ADC counts, shape ``(len(samples),)``.
+        """
+        return self.acquire(pose, rng).echoes.reshape(-1)[samples]
+
     def close(self) -> None:  # noqa: B027  (optional hook, most backends hold nothing)
         """Release ports, files or worker processes."""
 

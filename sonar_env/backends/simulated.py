@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sonar_env.acoustics.medium import Medium
 from sonar_env.acoustics.rig import Rig
@@ -59,3 +60,14 @@ class SimulatedBackend(AcquisitionBackend):
             timestamp=time.time(),
             meta={"backend": "simulated", "sequence": self._sequence},
         )
+
+    def acquire_samples(
+        self, pose: Pose, samples: NDArray[np.int64], rng: np.random.Generator | None = None
+    ) -> NDArray[np.float64]:
+        """The picked samples of a capture, bit for bit those of :meth:`acquire`.
+
+        Noise, rounding and clipping run on the picked samples only; ``rng`` advances as
+        for a whole capture.
+        """
+        self._sequence += 1
+        return self.simulator.acquire_batch([self.scene], [pose], [rng], samples)[0]

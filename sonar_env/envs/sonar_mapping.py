@@ -487,18 +487,15 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
                 "observed": (seen / 15.0).astype(np.float32).reshape(-1),
             }
         x0, y0 = self.world.origin
-        obs["pose"] = np.clip(
-            np.array(
-                [
-                    2.0 * (self.pose.x - x0) / self.world.width - 1.0,
-                    2.0 * (self.pose.y - y0) / self.world.height - 1.0,
-                    math.cos(self.pose.heading),
-                    math.sin(self.pose.heading),
-                ],
-                dtype=np.float32,
-            ),
-            -1.0,
-            1.0,
+        p = self.pose
+        obs["pose"] = np.array(
+            [
+                min(max(2.0 * (p.x - x0) / self.world.width - 1.0, -1.0), 1.0),
+                min(max(2.0 * (p.y - y0) / self.world.height - 1.0, -1.0), 1.0),
+                math.cos(p.heading),
+                math.sin(p.heading),
+            ],
+            dtype=np.float32,
         )
         reading = self.last_reading
         if self.observe_image:
@@ -528,8 +525,8 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             "moves": self._moves,
             "blocked": self._blocked,
             # Tuples, not arrays: obstacle counts differ between the sub-envs of a vector env.
-            "shadowed_start_mask": tuple(bool(v) for v in sh),
-            "resolved_mask": tuple(bool(v) for v in self._resolved),
+            "shadowed_start_mask": tuple(sh.tolist()),
+            "resolved_mask": tuple(self._resolved.tolist()),
             "pose": self.pose.as_array(),
         }
 
@@ -568,6 +565,9 @@ def encode_maps(
     occ = occupancy.reshape(-1)
     seen = observed.reshape(-1)
     for i in range(log_odds.size):
-        p = 1.0 / (1.0 + np.exp(-log_odds[i]))  # OccupancyMap.probability
-        occ[i] = np.uint8(np.rint(p * 255.0))
+        if log_odds[i] == 0.0:
+            occ[i] = 128  # unknown, most of the map: rint(0.5 * 255) without the exp
+        else:
+            p = 1.0 / (1.0 + np.exp(-log_odds[i]))  # OccupancyMap.probability
+            occ[i] = np.uint8(np.rint(p * 255.0))
         seen[i] = np.uint8(min(views[i], 15) * 17)
