@@ -217,18 +217,18 @@ def test_bad_oversample_raises():
         EchoSimulator(oversample=0)
 
 
-def test_fast_enough():
-    import time
+def test_one_call_capture_equals_paths_then_synthesis():
+    # A wall-free first-order scene takes the one-kernel route; the same echoes through
+    # paths() and the general synthesis must agree (the walls and second-order route).
+    from sonar_env.acoustics import kernels
 
     sim = EchoSimulator()
     scene = Scene([(0.55, 0.02), (0.60, 0.0), (0.625, 0.0), (0.65, 0.03), (0.58, -0.04)])
-    rng = np.random.default_rng(0)
-    sim.acquire(scene, Pose(), rng)
-    t0 = time.perf_counter()
-    for _ in range(200):
-        sim.acquire(scene, Pose(), rng)
-    # Loose bound for a busy CI core; `sonar-env bench sim` measures the real number.
-    assert (time.perf_counter() - t0) / 200 < 2e-3
+    for pose in (Pose(), Pose(0.03, -0.02, 0.2), Pose(0.1, 0.1, -0.4)):
+        ch, amp, delay = sim.paths(scene, pose)
+        out = np.zeros((16, sim.rig.n_samples))
+        kernels.synthesize(out, ch, amp, delay, sim.table, sim._rate, sim.oversample)
+        assert np.array_equal(sim.expected(scene, pose).reshape(16, -1), out)
 
 
 def test_pole_in_front_of_a_wall_shadows_its_echo():

@@ -70,3 +70,26 @@ def test_example_script_runs(capsys):
         str(Path(__file__).parents[1] / "examples" / "own_sim_loop.py"), run_name="__main__"
     )
     assert "resolved [True, True]" in capsys.readouterr().out
+
+
+class _WholeCaptures(SimulatedBackend):
+    """A backend with only ``acquire``: the interface's default ``acquire_samples``."""
+
+    def acquire_samples(self, pose, samples, rng=None):  # type: ignore[no-untyped-def]
+        return super(SimulatedBackend, self).acquire_samples(pose, samples, rng)
+
+
+@pytest.mark.parametrize("backend_type", [SimulatedBackend, _WholeCaptures])
+def test_acquire_samples_is_the_capture_at_those_samples(backend_type):
+    scene = Scene([(0.6, 0.0), (0.65, 0.02), (0.55, -0.05)])
+    backend = backend_type(scene)
+    pose = Pose(0.02, -0.01, 0.05)
+    samples = np.sort(np.random.default_rng(0).choice(16384, 5000, replace=False))
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    whole = backend.acquire(pose, a).echoes.reshape(-1)
+    part = backend.acquire_samples(pose, samples, b)
+    assert np.array_equal(part, whole[samples])
+    assert a.bit_generator.state == b.bit_generator.state  # the same draws either way
+    assert np.array_equal(
+        backend.acquire_samples(pose, samples), backend.acquire(pose).echoes.reshape(-1)[samples]
+    )
