@@ -11,6 +11,7 @@ come once at the end from L^H gamma = z.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import Any, Literal
 
@@ -77,6 +78,14 @@ def gram_model(cache: dict[str, Any], H: NDArray) -> GramModel:
     return model
 
 
+#: The component dtype of each complex dtype (by its type character).
+_COMPONENT: dict[str, np.dtype[Any]] = {
+    "F": np.dtype(np.float32),
+    "D": np.dtype(np.float64),
+    "G": np.dtype(np.longdouble),
+}
+
+
 @lru_cache(maxsize=4)
 def _trtrs(dtype: np.dtype) -> Any:
     return get_lapack_funcs("trtrs", dtype=dtype)
@@ -133,6 +142,10 @@ class GreedySolver:
         self._raw_length = (
             H.raw_length if self._sensing is not None and H.representation != "raw" else 0  # type: ignore[union-attr]
         )
+        # solve() takes a signal of H's own dtype as it is, unless that dtype could also be
+        # a raw capture's: a real H that is transformed (analytic and baseband H never are).
+        self._dtype = self.model.Hc.dtype
+        self._direct = not self._raw_length or self._dtype.kind == "c"
 
     def solve(self, g: NDArray) -> Reconstruction:
         """Reconstruct one signal (m,) or a batch (m, B), vectorised over the batch.
@@ -144,6 +157,10 @@ class GreedySolver:
             ValueError: If ``g`` has the wrong shape or holds NaN or inf.
         """
         a = g if isinstance(g, np.ndarray) else np.asarray(g)
+        if a.ndim == 1 and self._direct and a.dtype == self._dtype and a.shape[0] == self.m:
+            # A sensor's every-step call: one signal already in H's precision. That dtype
+            # can never be a raw capture (see __init__), so the checks below would pass.
+            return self._solve_signal(a)
         if self._sensing is not None and self._raw_length and a.ndim in (1, 2):
             if a.dtype.kind != "c" and a.shape[0] == self._raw_length:
                 a = self._sensing.transform(a)
@@ -154,14 +171,7 @@ class GreedySolver:
         if a.dtype.kind not in "fc":
             a = a.astype(np.float64)
         if a.ndim == 1:
-            gg = float(np.vdot(a, a).real)
-            if not np.isfinite(gg):  # NaN or inf anywhere in g makes its norm non-finite
-                raise ValueError(
-                    "g holds NaN or inf (or values whose squares overflow); every sample of "
-                    "the measurement must be finite"
-                )
-            coef, support, hist = self._solve_one(self.model.Hc @ a, gg)
-            return make_reconstruction(coef[:, None], True, self.grid, [hist], [support])
+            return self._solve_signal(a)
         gg_b = _sq_norms(a)
         if not np.isfinite(gg_b).all():
             bad = np.flatnonzero(~np.isfinite(gg_b)).tolist()[:5]
@@ -171,24 +181,44 @@ class GreedySolver:
         coef, supports, hists = self._solve_batch(a.T @ self.model.Hc.T, gg_b)
         return make_reconstruction(coef, False, self.grid, hists, supports)
 
+    def _solve_signal(self, a: NDArray) -> Reconstruction:
+        """:meth:`solve` for one (m,) float or complex signal whose shape is checked."""
+        gg = float(np.vdot(a, a).real)
+        if not math.isfinite(gg):  # NaN or inf anywhere in g makes its norm non-finite
+            raise ValueError(
+                "g holds NaN or inf (or values whose squares overflow); every sample of "
+                "the measurement must be finite"
+            )
+        coef, support, hist = self._solve_one(self.model.Hc @ a, gg)
+        # What make_reconstruction builds for a batch of one, without the (n, 1) detour.
+        image = np.abs(coef)
+        if self.grid is not None:
+            image = image.reshape(self.grid.rows, self.grid.cols)
+        return Reconstruction(image, support, coef, hist)
+
     def _solve_one(self, alpha0: NDArray, gg: float) -> tuple[NDArray, NDArray, NDArray]:
+        """Batch-OMP/OLS of one signal from its correlation ``alpha0`` (updated in place)."""
         n, K, G = self.n, self.max_atoms, self.model.G
-        dtype = np.result_type(alpha0.dtype, G.dtype)
-        coef = np.zeros(n, dtype)
+        dtype = G.dtype if alpha0.dtype == G.dtype else np.result_type(alpha0.dtype, G.dtype)
         if gg == 0.0:
-            return coef, np.zeros(0, np.int64), np.zeros(1)
+            return np.zeros(n, dtype), np.zeros(0, np.int64), np.zeros(1)
         ols = self.criterion == "ols"
         novelty = self.novelty
         gnorm = gg**0.5
-        W = np.zeros((K, n), dtype)  # W = Linv G[S, :]; W[:, S] is L^H
-        z = np.zeros(K, dtype)
+        # Rows/entries below t are the only ones ever read, so they need no zeroing; one
+        # allocation holds both (K <= n).
+        buf = np.empty((K + 1, n), dtype)
+        W = buf[:K]  # W = Linv G[S, :]; W[:, S] is L^H
+        z = buf[K, :K]
         S: list[int] = []
         hist = [gnorm]
-        alpha = alpha0  # H^H r, updated as alpha0 - W^H z
+        # H^H r, kept as alpha0 - W^H z; alpha0 is this call's own array (see callers).
+        alpha = alpha0 if alpha0.dtype == dtype else alpha0.astype(dtype)
         rr, prev = gg, 1.0
-        proj = np.zeros(n)  # OLS: ||P_S h_j||^2 = column norms of W
+        proj = np.zeros(n) if ols else None  # OLS: ||P_S h_j||^2 = column norms of W
+        real = _COMPONENT.get(dtype.char)  # None for a real dtype
         for t in range(K):
-            if ols:
+            if proj is not None:
                 score = (alpha.real**2 + alpha.imag**2) / np.maximum(1.0 - proj, DEPENDENT_ATOM)
                 score[S] = -1.0
             else:
@@ -196,38 +226,67 @@ class GreedySolver:
                 # chosen atom could win again only with r ~ 0, which the d2 test stops.
                 score = np.abs(alpha)
             k = int(score.argmax())
-            w = W[:t, k]  # Linv G[S, k]
-            d2 = 1.0 - float(np.vdot(w, w).real)
-            if d2 <= DEPENDENT_ATOM:
-                break
-            d = d2**0.5
-            zt = alpha[k].item() / d  # q_t^H g = h_k^H r / d (Gram-Schmidt)
+            if t:
+                w = W[:t, k]  # Linv G[S, k]
+                d2 = 1.0 - float(np.vdot(w, w).real)
+                if d2 <= DEPENDENT_ATOM:
+                    break
+                d = d2**0.5
+            else:
+                d = 1.0  # the first atom is a unit column: d2 = 1 - 0 exactly
+            zt = alpha.item(k) / d  # q_t^H g = h_k^H r / d (Gram-Schmidt)
             rr_new = rr - (zt.real**2 + zt.imag**2)
             norm_new = max(rr_new, 0.0) ** 0.5 / gnorm
             if prev - norm_new < novelty:
                 break  # paper, Algorithm 1: the low-novelty atom is not kept
-            wt = (G[k] - w.conj() @ W[:t]) / d if t else G[k] / d
-            W[t] = wt
+            if t:
+                wt = W[t]
+                # wt = (G[k] - w^H W[:t]) / d, written straight into W's row t.
+                np.matmul(w.conj(), W[:t], out=wt)
+                np.subtract(G[k], wt, out=wt)
+                if real is None:
+                    np.divide(wt, d, out=wt)
+                else:
+                    # numpy divides a complex by a real d as (re + im * 0) * (1 / d), with
+                    # 1 / d rounded to the component precision (Smith's method with a zero
+                    # imaginary part): scaling both components by that reciprocal gives the
+                    # same numbers (an exact zero may keep its sign where numpy's would be
+                    # +0, which nothing downstream can see) at a third of the loop's cost.
+                    wf = wt.view(real)
+                    np.multiply(wf, real.type(1.0) / real.type(d), out=wf)
+            else:
+                # G[k] / 1.0 is G[k] bit for bit; wt stays in G's dtype, as the update of
+                # alpha below must be when alpha0 is wider (a complex128 g with complex64 H).
+                wt = G[k]
+                W[0] = wt
             z[t] = zt
             S.append(k)
             rr, prev = rr_new, norm_new
             hist.append(max(rr_new, 0.0) ** 0.5)
             if norm_new <= ZERO_RESIDUAL:
                 break  # nothing left to explain (and the next drop would divide 0 by 0)
-            alpha = alpha - wt.conj() * zt
+            step = np.conjugate(wt)  # a new array (wt.conj() of a real wt is wt itself)
+            step *= zt
+            alpha -= step
             alpha[k] = 0.0  # exactly, rather than to rounding
-            if ols:
-                proj = proj + (wt.real**2 + wt.imag**2)
+            if proj is not None:
+                proj += wt.real**2 + wt.imag**2
         t = len(S)
-        if t:
-            idx = np.asarray(S, np.int64)
-            # L^H gamma = z with L^H = W[:t, S] upper triangular: LAPACK trtrs, no overhead.
-            gamma, info = _trtrs(W.dtype)(W[:t, idx], z[:t], lower=0)
-            if info != 0:
-                raise ValueError(f"the selected atoms {S} of H are numerically singular")
-            coef[idx] = gamma / self.model.norms[idx]
-            return coef, np.sort(idx), np.asarray(hist)
-        return coef, np.zeros(0, np.int64), np.asarray(hist)
+        coef = np.zeros(n, dtype)
+        if t == 1:
+            # L^H = [W[0, k]] = [G[k, k]] = [1] exactly, so gamma = z[0] (what trtrs returns
+            # too); numpy's scalar division rounds as its array loop does.
+            coef[S[0]] = z[0] / self.model.norms[S[0]]
+            return coef, np.array(S, np.int64), np.asarray(hist)
+        if not t:
+            return coef, np.zeros(0, np.int64), np.asarray(hist)
+        idx = np.array(S, np.int64)
+        # L^H gamma = z with L^H = W[:t, S] upper triangular: LAPACK trtrs, no overhead.
+        gamma, info = _trtrs(W.dtype)(W[:t, idx], z[:t], lower=0)
+        if info != 0:
+            raise ValueError(f"the selected atoms {S} of H are numerically singular")
+        coef[idx] = gamma / self.model.norms[idx]
+        return coef, np.array(sorted(S), np.int64), np.asarray(hist)
 
     def _solve_batch(
         self, alpha0: NDArray, gg: NDArray[np.float64]

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from recon.analytic import analytic_signal
 from recon.baseband import baseband_unchecked, to_baseband
+from recon.gated import GatedTransform
 from recon.grid import RoiGrid
 
 Provenance = Literal["model", "simulated-calibration", "measured"]
@@ -219,6 +220,39 @@ class SensingMatrix:
         # The parameters were validated once, in __post_init__ (this runs every env step).
         return baseband_unchecked(
             a, self.n_samples, self.sample_rate, self.carrier_hz, self.decimation, 0
+        )
+
+    def gated_transform(
+        self,
+        rows: NDArray[np.bool_] | None = None,
+        background: NDArray | None = None,
+        dtype: Any = None,
+    ) -> GatedTransform:
+        """A precomputed ``raw -> transform(raw - background)[rows].astype(dtype)``.
+
+        The function a sensor applies to every capture before solving with ``H[rows]``;
+        for a baseband H only the raw samples feeding ``rows`` are touched (see
+        :mod:`recon.gated`). Its results are bit-identical to the literal chain.
+
+        Args:
+            rows: Boolean mask over H's rows to keep (a range gate), or None for all.
+            background: Raw capture (``raw_length`` samples, any shape) to subtract, or None.
+            dtype: Output dtype (e.g. ``np.complex64`` for a single-precision solver), or
+                None to keep the transform's own.
+
+        Raises:
+            ValueError: If ``rows`` or ``background`` do not match H.
+        """
+        return GatedTransform(
+            self.representation,
+            self.raw_length,
+            self.n_samples,
+            self.sample_rate,
+            self.carrier_hz,
+            self.decimation,
+            rows,
+            background,
+            dtype,
         )
 
     def normalized(self) -> tuple[SensingMatrix, NDArray[np.float64]]:

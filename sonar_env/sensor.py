@@ -35,14 +35,15 @@ class Reading:
         image: Reconstructed magnitude per ROI cell, shape (rows, cols).
         detected: Detection per ROI cell (flat, length rows * cols).
         reconstruction: The solver's full output.
-        acquisition: The capture it came from.
+        acquisition: The capture it came from; None when only the range gate's samples were
+            acquired (``SonarSensor.read(..., keep_capture=False)``).
     """
 
     pose: Pose
     image: NDArray[np.float64]
     detected: NDArray[np.bool_]
     reconstruction: recon.Reconstruction
-    acquisition: Acquisition = field(repr=False)
+    acquisition: Acquisition | None = field(default=None, repr=False)
 
 
 class SonarSensor:
@@ -112,6 +113,10 @@ class SonarSensor:
             self._dtype = np.complex64 if np.iscomplexobj(matrix) else np.float32
             H = np.ascontiguousarray(matrix, dtype=self._dtype)
         self._solve = make_solver(H, solver, solver_options or {})
+        # Background, transform, gate and cast as one precomputed step (bit-identical to
+        # doing them in turn): for a baseband H only the gated third of the capture is read.
+        self._measure = sensing_matrix.gated_transform(self.gate, self.background, self._dtype)
+        self._shape = sensing_matrix.grid.shape
 
     def acquire(self, pose: Pose, rng: np.random.Generator | None = None) -> Acquisition:
         """One capture at ``pose``."""
@@ -124,25 +129,48 @@ class SonarSensor:
             acquisition: The capture.
             pose: The believed pose to tag the reading with (defaults to the capture's).
         """
-        raw = acquisition.echoes.reshape(-1)
-        if self.background is not None:
-            raw = raw - self.background
-        g = self.sensing_matrix.transform(raw)
-        if self.gate is not None:
-            g = g[self.gate]
-        rec = self._solve(g if self._dtype is None else g.astype(self._dtype))
-        image = np.asarray(rec.image, dtype=float).reshape(self.sensing_matrix.grid.shape)
-        detected = self.detections(rec, image)
         tag = pose if pose is not None else acquisition.pose
         if tag is None:
             raise ValueError("the capture carries no pose: pass pose= to reconstruct()")
-        return Reading(tag, image, detected, rec, acquisition)
+        return self._reading(self._measure(acquisition.echoes.reshape(-1)), tag, acquisition)
+
+    @property
+    def samples(self) -> NDArray[np.intp] | None:
+        """Flat indices of the capture samples the reconstruction reads (None: all of them).
+
+        For a baseband H with a range gate, the 8-sample blocks that feed the gated rows:
+        about a third of a capture for the default ROI.
+        """
+        return self._measure.samples
 
     def read(
-        self, pose: Pose, rng: np.random.Generator | None = None, believed: Pose | None = None
+        self,
+        pose: Pose,
+        rng: np.random.Generator | None = None,
+        believed: Pose | None = None,
+        *,
+        keep_capture: bool = True,
     ) -> Reading:
-        """Acquire at the true ``pose`` and reconstruct, tagging with the ``believed`` pose."""
-        return self.reconstruct(self.acquire(pose, rng), believed or pose)
+        """Acquire at the true ``pose`` and reconstruct, tagging with the ``believed`` pose.
+
+        Args:
+            pose: Where the bar truly is (where the backend fires).
+            rng: Source of the simulated noise.
+            believed: The pose the reading is tagged with (odometry); ``pose`` by default.
+            keep_capture: False acquires only :attr:`samples` (``acquire_samples``: the
+                simulator then simulates a third of the capture) and leaves the Reading's
+                ``acquisition`` None. The reconstruction is the same bit for bit.
+        """
+        samples = self._measure.samples
+        if keep_capture or samples is None:
+            return self.reconstruct(self.acquire(pose, rng), believed or pose)
+        x = self.backend.acquire_samples(pose, samples, rng)
+        return self._reading(self._measure.from_samples(x), believed or pose, None)
+
+    def _reading(self, g: NDArray[Any], pose: Pose, acquisition: Acquisition | None) -> Reading:
+        rec = self._solve(g)
+        image = np.asarray(rec.image, dtype=float).reshape(self._shape)
+        return Reading(pose, image, self.detections(rec, image), rec, acquisition)
 
     def detections(
         self, rec: recon.Reconstruction, image: NDArray[np.float64]

@@ -93,3 +93,15 @@ def test_acquire_samples_is_the_capture_at_those_samples(backend_type):
     assert np.array_equal(
         backend.acquire_samples(pose, samples), backend.acquire(pose).echoes.reshape(-1)[samples]
     )
+
+
+def test_reading_only_the_gate_gives_the_same_reconstruction():
+    sensor = _sensor(Scene([(0.6, 0.0), (0.66, 0.03), (0.57, -0.04)]))
+    assert sensor.samples is not None and 0 < sensor.samples.size < 16384
+    for pose in (Pose(), Pose(0.02, -0.01, 0.1)):
+        whole = sensor.read(pose, np.random.default_rng(5))
+        gated = sensor.read(pose, np.random.default_rng(5), keep_capture=False)
+        assert gated.acquisition is None and whole.acquisition is not None
+        assert np.array_equal(gated.image, whole.image)
+        assert np.array_equal(gated.detected, whole.detected)
+        assert np.array_equal(gated.reconstruction.coef, whole.reconstruction.coef)

@@ -435,7 +435,10 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         return self.robot.target_continuous(self.pose, action)
 
     def _acquire_and_fuse(self) -> None:
-        self.last_reading = self.sensor.read(self.true_pose, self.np_random, believed=self.pose)
+        # Without the echoes observation only the range gate's samples are simulated.
+        self.last_reading = self.sensor.read(
+            self.true_pose, self.np_random, believed=self.pose, keep_capture=self.observe_echoes
+        )
         self.map.fuse(self.pose, self.last_reading.detected)
 
     def _shadowed(self, scene: Scene, pose: Pose) -> NDArray[np.bool_]:
@@ -507,7 +510,11 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             obs["image"] = np.clip(img, 0.0, 1.0)
         if self.observe_echoes:
             full_scale = float(2 ** (self.rig.adc_bits - 1))
-            raw = reading.acquisition.echoes.reshape(-1) if reading is not None else 0.0
+            raw = (
+                reading.acquisition.echoes.reshape(-1)
+                if reading is not None and reading.acquisition is not None
+                else 0.0
+            )
             obs["echoes"] = np.clip(
                 np.asarray(raw, dtype=np.float32) / full_scale, -1.0, 1.0
             ) * np.ones(self.rig.n_tx * self.rig.n_rx * self.rig.n_samples, dtype=np.float32)
