@@ -3,8 +3,9 @@
 Every echo path (transmitter, receiver, reflector) is an amplitude and a delay; the capture
 is the sum of the precomputed two-way pulse placed at each delay (gathered from a 32-times
 oversampled table), plus the rig's deterministic crosstalk, analogue noise and the ADC's
-rounding and clipping. The geometry is vectorised over (tx, rx, reflector): no Python loop
-runs per path.
+rounding and clipping. The pole legs, first-order pole echoes, the synthesis and the ADC
+are compiled loops (:mod:`sonar_env.acoustics.kernels`): a wall-free capture is one call.
+Wall and second-order paths are computed in numpy on the kernels' leg geometry.
 
 Physics (BRIEF section 5): time of flight at the speed of sound of :class:`Medium`;
 spherical spreading; ISO 9613-1 absorption over the path; baffled-piston directivity on
