@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint format type check bench acceptance clean
+.PHONY: demo test test-slow lint format type check bench acceptance clean clean-jit
 
 $(PY):
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python 3.11+ is required (got " + sys.version.split()[0] + "); set PYTHON=python3.11"'
@@ -48,5 +48,10 @@ check: lint type test
 acceptance: $(STAMP)
 	../shared/acceptance/run-all
 
-clean:
+# numba's cached machine code: a kernel is not recompiled when only a kernel it calls, in
+# another module, changes (sonar_env/acoustics/special.py): run this after editing one.
+clean-jit:
+	find recon sonar_env agents \( -name '*.nbi' -o -name '*.nbc' \) -delete
+
+clean: clean-jit
 	rm -rf $(VENV) build *.egg-info

@@ -118,6 +118,10 @@ class GatedTransform:
     def from_samples(self, x: NDArray) -> NDArray:
         """The solver's input from ``raw[self.samples]`` alone (bit-identical to ``self(raw)``).
 
+        Args:
+            x: The gated samples of one capture, shape ``(len(samples),)``, or of a batch of
+                captures, ``(B, len(samples))`` (the result is then ``(B, rows)``).
+
         Raises:
             ValueError: If there is no gate to read by (``samples`` is None) or ``x`` does
                 not hold one value per sample.
@@ -125,13 +129,14 @@ class GatedTransform:
         if self._samples is None:
             raise ValueError("this transform reads whole captures: call it with the capture")
         a = x if isinstance(x, np.ndarray) else np.asarray(x)
-        if a.shape != self._samples.shape:
+        if a.ndim not in (1, 2) or a.shape[-1:] != self._samples.shape:
             raise ValueError(
-                f"expected the {self._samples.size} gated samples, got shape {a.shape}"
+                f"expected the {self._samples.size} gated samples of one capture, or a batch "
+                f"(B, {self._samples.size}), got shape {a.shape}"
             )
         if a.dtype.kind == "c":
             raise ValueError("raw samples are real ADC counts, got a complex array")
-        return self._fold(a.reshape(-1, self.decimation), borrowed=True)
+        return self._fold(a.reshape(*a.shape[:-1], -1, self.decimation), borrowed=True)
 
     def __call__(self, raw: NDArray) -> NDArray:
         """Transform one raw capture (``raw_length``,) into the solver's input.
@@ -151,28 +156,29 @@ class GatedTransform:
         return self._fold(blocks.take(self._blocks, axis=0), borrowed=False)
 
     def _fold(self, x: NDArray, borrowed: bool) -> NDArray:
-        """Subtract the background, fold the blocks ``x`` (rows, D) and cast.
+        """Subtract the background, fold the blocks ``x`` ([B,] rows, D) and cast.
 
         ``borrowed``: ``x`` is (a view of) the caller's array and must not be written to.
         """
+        lead = x.shape[:-2]  # () for one capture, (B,) for a batch
         if self.background is not None and (self._bg is not None or x.dtype != self._bg_dtype):
             # raw - background has the promoted dtype even where the background is zero.
             want = np.result_type(x.dtype, self._bg_dtype)
             if borrowed or x.dtype != want:
                 x = x.astype(want)  # our own copy: never write into the caller's capture
             if self._bg is not None:
-                x[self._bg_rows] -= self._bg
+                x[..., self._bg_rows, :] -= self._bg
         if self._taps is None:  # raw H: gathering was the whole transform
-            g = x.reshape(-1)
+            g = x.reshape(*lead, -1)
             return g if self.dtype is None else g.astype(self.dtype)
-        out = x @ self._taps  # (rows, 2): (re, im) pairs
+        out = x @ self._taps  # ([B,] rows, 2): (re, im) pairs
         if self._phase is None:
             if self._to_complex64:
                 # Round each component to float32: what complex128 -> complex64 does.
-                return out.astype(np.float32).view(np.complex64).reshape(-1)
-            g = out.view(np.complex128).reshape(-1)
+                return out.astype(np.float32).view(np.complex64).reshape(*lead, -1)
+            g = out.view(np.complex128).reshape(*lead, -1)
         else:
-            g = out.view(np.complex128).reshape(-1) * self._phase
+            g = out.view(np.complex128).reshape(*lead, -1) * self._phase
         return g if self.dtype is None else g.astype(self.dtype)
 
     def _literal(self, a: NDArray) -> NDArray:

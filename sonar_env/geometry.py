@@ -68,10 +68,17 @@ class Pose:
         )
 
     def relative(self, other: Pose) -> tuple[float, float, float]:
-        """``other`` in this pose's frame: (dx, dy) in the bar's frame and the turn, radians.
+        """``other`` in this pose's frame: the inverse of :meth:`compose`.
 
-        The inverse of :meth:`compose`: ``self.compose(*self.relative(other))`` is ``other``
-        (up to rounding, and with the turn unwrapped).
+        ``self.compose(*self.relative(other))`` is ``other``, up to rounding (the turn comes
+        unwrapped; compose wraps it).
+
+        Args:
+            other: A pose in the world.
+
+        Returns:
+            ``(dx, dy, dheading)``: its position in this bar's frame, metres, and the turn
+            from this heading to its heading, radians.
         """
         c, s = math.cos(self.heading), math.sin(self.heading)
         dx, dy = other.x - self.x, other.y - self.y

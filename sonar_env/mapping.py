@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 from recon import RoiGrid
+from sonar_env._jit import jit
 from sonar_env.geometry import Pose
 
 
@@ -176,10 +176,17 @@ class OccupancyMap:
         return self.fuse_detections(pose, self.roi.centers[detected])
 
     def fuse_detections(self, pose: Pose, detections: NDArray[np.float64]) -> NDArray[np.int64]:
-        """:meth:`fuse` with the detections given as bar-frame points, shape (k, 2).
+        """:meth:`fuse` with the detections given as bar-frame points.
 
         The points need not be ROI cell centres (a detector with sub-cell peaks, say); each
         one is a hit in the world cell holding it and casts its shadow from there.
+
+        Args:
+            pose: The bar pose the reading was taken at (the believed pose).
+            detections: Bar-frame points, shape (k, 2); k may be 0 (nothing seen).
+
+        Returns:
+            Flat indices of the updated world cells, as :meth:`fuse` returns them.
         """
         cfg = self.config
         return _fuse(
@@ -256,7 +263,15 @@ class OccupancyMap:
         return float(-np.sum(p * np.log2(p) + (1 - p) * np.log2(1 - p)))
 
     def score(self, obstacles: NDArray[np.float64], tolerance: float) -> MapScore:
-        """:func:`score_map` of this map's occupied cells against true obstacle centres (n, 2)."""
+        """:func:`score_map` of this map's occupied cells, without listing them first.
+
+        Args:
+            obstacles: True obstacle centres, shape (n, 2).
+            tolerance: Distance (metres) within which a cell counts for an obstacle.
+
+        Returns:
+            The score, equal to ``score_map(self.occupied_points(), obstacles, tolerance)``.
+        """
         w = self.world
         nx = w.shape[1]
         resolved, fp, tp = _score_cells(
@@ -351,9 +366,33 @@ def fuse_batch(
     n = len(poses)
     if not (len(rows) == len(detections) == n):
         raise ValueError("rows, poses and detections need one entry per reading")
-    for a in (log_odds, views, hits):
-        if not a.flags.c_contiguous or a.shape != log_odds.shape:
-            raise ValueError("log_odds, views and hits must be C-contiguous and of one shape")
+    ny, nx = world.shape
+    # The kernel writes where these say, unchecked: everything is checked here.
+    if (
+        log_odds.ndim != 2
+        or log_odds.shape[1] != ny * nx
+        or log_odds.dtype != np.float64
+        or not log_odds.flags.c_contiguous
+    ):
+        raise ValueError(
+            f"log_odds must be C-contiguous float64 of shape (n_maps, {ny * nx}) for a "
+            f"{ny} x {nx} world, got {log_odds.dtype} {log_odds.shape}"
+        )
+    for name, a, dtype in (("views", views, np.int32), ("hits", hits, np.int32)):
+        if not a.flags.c_contiguous or a.shape != log_odds.shape or a.dtype != dtype:
+            raise ValueError(
+                f"{name} must be C-contiguous {np.dtype(dtype)} of shape {log_odds.shape}, "
+                f"got {a.dtype} {a.shape}"
+            )
+    rows = np.asarray(rows)
+    if (
+        rows.shape != (n,)
+        or rows.dtype.kind not in "iu"
+        or (n and not 0 <= rows.min() <= rows.max() < log_odds.shape[0])
+    ):
+        raise ValueError(f"rows must be {n} map indices in [0, {log_odds.shape[0]}), got {rows}")
+    if any(np.ndim(d) != 2 or np.shape(d)[1] != 2 for d in detections if len(d)):
+        raise ValueError("each reading's detections must be bar-frame points of shape (k, 2)")
     pose = np.array([(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in poses])
     counts = np.array([len(d) for d in detections], dtype=np.int64)
     offsets = np.zeros(n + 1, dtype=np.int64)
@@ -363,7 +402,6 @@ def fuse_batch(
         if n
         else np.zeros((0, 2))
     )
-    ny, nx = world.shape
     _fuse_batch(
         log_odds.reshape(-1),
         views.reshape(-1),
@@ -396,7 +434,7 @@ def fuse_batch(
 # module, so only the first import on a machine compiles.
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _footprint(
     px: float,
     py: float,
@@ -446,7 +484,7 @@ def _footprint(
     return cells[:k], roi_cell[:k], bar[:k]
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _in_shadow(
     points: NDArray[np.float64],
     detections: NDArray[np.float64],
@@ -478,7 +516,7 @@ def _in_shadow(
     return out
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _fuse(
     log_odds: NDArray[np.float64],
     views: NDArray[np.int32],
@@ -540,7 +578,7 @@ def _fuse(
     return out[:n]
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _score_cells(
     log_odds: NDArray[np.float64],
     occupied: float,
@@ -571,7 +609,7 @@ def _score_cells(
     return resolved, fp, tp
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _fuse_batch(
     log_odds: NDArray[np.float64],
     views: NDArray[np.int32],

@@ -58,7 +58,8 @@ class SonarSensor:
         threshold: For image solvers (PINV, TIKH, FISTA), detections are pixels at or above
             this fraction of the image's maximum.
         background: The empty-scene capture (n_tx, n_rx, n_samples) subtracted from every
-            capture before reconstruction: the one measured with H at calibration.
+            capture before reconstruction: the one measured with H at calibration. Copied
+            and fixed at construction (make a new sensor for a new background).
         range_gate: Keep only the samples where some column of H has energy (above
             ``gate_level`` of H's peak): the round-trip window of the ROI. Echoes from
             outside the ROI then leave no unexplained residual that would make OMP admit
@@ -98,9 +99,12 @@ class SonarSensor:
             raise ValueError(
                 f"background must have the capture's shape {shape}, got {np.shape(background)}"
             )
-        self.background = (
-            None if background is None else np.asarray(background, dtype=float).reshape(-1)
-        )
+        # A copy, read-only: the precomputed measurement below holds its gated part, so a
+        # later edit of the caller's array must not half-apply.
+        self.background: NDArray[np.float64] | None = None
+        if background is not None:
+            self.background = np.array(background, dtype=float).reshape(-1)
+            self.background.setflags(write=False)
         self.gate: NDArray[np.bool_] | None = None
         H: SensingMatrix | NDArray[Any] = sensing_matrix
         if range_gate:
@@ -158,8 +162,9 @@ class SonarSensor:
             rng: Source of the simulated noise.
             believed: The pose the reading is tagged with (odometry); ``pose`` by default.
             keep_capture: False acquires only :attr:`samples` (``acquire_samples``: the
-                simulator then simulates a third of the capture) and leaves the Reading's
-                ``acquisition`` None. The reconstruction is the same bit for bit.
+                simulator then noises and rounds only that third of the capture) and
+                leaves the Reading's ``acquisition`` None. The reconstruction is the same
+                bit for bit.
         """
         samples = self._measure.samples
         if keep_capture or samples is None:

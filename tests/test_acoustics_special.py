@@ -15,12 +15,18 @@ import sys
 import numba
 import numpy as np
 import pytest
+import scipy
 import scipy.special
 
 from sonar_env.acoustics.special import fresnel, j1
 
-# Bit-identity needs the same sin/cos/sqrt as scipy's build: measured on glibc x86-64.
-SAME_LIBM = sys.platform == "linux" and platform.machine() in ("x86_64", "AMD64")
+# Bit-identity needs the same sin/cos/sqrt as scipy's build and the Cephes variants scipy
+# 1.17 uses (fresnel through sinpi/cospi): measured on glibc x86-64 with scipy 1.17.
+SAME_LIBM = (
+    sys.platform == "linux"
+    and platform.machine() in ("x86_64", "AMD64")
+    and tuple(int(v) for v in scipy.__version__.split(".")[:2]) >= (1, 17)
+)
 
 
 @numba.njit

@@ -103,14 +103,37 @@ def test_fuse_batch_equals_one_map_at_a_time():
         assert np.array_equal(hits[r], single.hits.reshape(-1))
 
 
-def test_fuse_batch_rejects_mismatched_arguments():
-    lo = np.zeros((2, 1600))
-    views = np.zeros((2, 1600), dtype=np.int32)
-    with pytest.raises(ValueError, match="one entry per reading"):
-        fuse_batch(lo, views, views, np.array([0]), [], [], WORLD, ROI, FusionConfig(), 0.01)
-    with pytest.raises(ValueError, match="C-contiguous"):
-        fuse_batch(lo, views[:, ::2], views, np.zeros(0, np.int64), [], [], WORLD, ROI,
-                   FusionConfig(), 0.01)  # fmt: skip
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"rows": np.array([0])}, "one entry per reading"),
+        ({"rows": np.array([0, 2])}, "map indices in"),
+        ({"rows": np.array([0.0, 1.0])}, "map indices in"),
+        ({"views": np.zeros((2, 1600), dtype=np.int64)}, "views must be C-contiguous int32"),
+        ({"hits": np.zeros((2, 3200), dtype=np.int32)[:, ::2]}, "hits must be C-contiguous"),
+        ({"log_odds": np.zeros((2, 1599))}, "for a 40 x 40 world"),
+        ({"detections": [np.zeros((1, 3)), np.zeros((0, 2))]}, "shape \\(k, 2\\)"),
+    ],
+)
+def test_fuse_batch_rejects_what_would_write_out_of_bounds(change, match):
+    # The kernel does not check bounds: every argument is checked before it runs.
+    args = {
+        "log_odds": np.zeros((2, 1600)),
+        "views": np.zeros((2, 1600), dtype=np.int32),
+        "hits": np.zeros((2, 1600), dtype=np.int32),
+        "rows": np.array([0, 1]),
+        "poses": [Pose(), Pose(0.1, 0.5)],
+        "detections": [np.zeros((0, 2)), ROI.centers[:3]],
+    }
+    args.update(change)
+    with pytest.raises(ValueError, match=match):
+        fuse_batch(**args, world=WORLD, roi=ROI, config=FusionConfig(), obstacle_radius=0.0125)
+
+
+def test_a_detection_at_the_bar_shadows_everything_behind_it_without_error():
+    m = OccupancyMap(WORLD, ROI)
+    m.fuse_detections(Pose(0.1, 0.5, 0.0), np.zeros((1, 2)))
+    assert m.views.sum() >= 1 and np.all(m.log_odds >= 0.0)  # no cell was seen free
 
 
 def test_score_equals_score_map_of_the_occupied_points():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import runpy
 from pathlib import Path
 
@@ -72,14 +73,15 @@ def test_example_script_runs(capsys):
     assert "resolved [True, True]" in capsys.readouterr().out
 
 
-class _WholeCaptures(SimulatedBackend):
-    """A backend with only ``acquire``: the interface's default ``acquire_samples``."""
+class _HalfGain(SimulatedBackend):
+    """A fault model overriding ``acquire``: ``acquire_samples`` must go through it."""
 
-    def acquire_samples(self, pose, samples, rng=None):  # type: ignore[no-untyped-def]
-        return super(SimulatedBackend, self).acquire_samples(pose, samples, rng)
+    def acquire(self, pose, rng=None):  # type: ignore[no-untyped-def]
+        capture = super().acquire(pose, rng)
+        return dataclasses.replace(capture, echoes=np.round(capture.echoes * 0.5))
 
 
-@pytest.mark.parametrize("backend_type", [SimulatedBackend, _WholeCaptures])
+@pytest.mark.parametrize("backend_type", [SimulatedBackend, _HalfGain])
 def test_acquire_samples_is_the_capture_at_those_samples(backend_type):
     scene = Scene([(0.6, 0.0), (0.65, 0.02), (0.55, -0.05)])
     backend = backend_type(scene)

@@ -17,13 +17,13 @@ The physics is documented in :mod:`sonar_env.acoustics.simulator` and
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
+from sonar_env._jit import jit
 from sonar_env.acoustics.special import fresnel, j1
 
 
-@njit(cache=True, nogil=True)
+@jit
 def strip(v1: float, v2: float) -> float:  # pragma: no cover (compiled)
     """:func:`sonar_env.acoustics.shadowing.strip_transmission` of one strip."""
     s1, c1 = fresnel(v1)
@@ -35,7 +35,7 @@ def strip(v1: float, v2: float) -> float:  # pragma: no cover (compiled)
     return min(np.sqrt(re * re + im * im), 1.0)
 
 
-@njit(cache=True, nogil=True)
+@jit
 def legs(
     cx: NDArray[np.float64],
     cy: NDArray[np.float64],
@@ -79,7 +79,8 @@ def legs(
             dx[t, k] = cx[k] - px[t]
             dy[t, k] = cy[k] - py[t]
             d = np.hypot(dx[t, k], dy[t, k])
-            inv = 1.0 / d
+            # A pole centred on the transducer has no direction; it gets no echo below.
+            inv = 1.0 / d if d > 0.0 else 0.0
             dist[t, k] = d
             ux[t, k] = dx[t, k] * inv
             uy[t, k] = dy[t, k] * inv
@@ -107,7 +108,7 @@ def legs(
     return dist, ux, uy, directivity, transmission
 
 
-@njit(cache=True, nogil=True)
+@jit
 def cylinder_paths(
     dist: NDArray[np.float64],
     ux: NDArray[np.float64],
@@ -153,7 +154,7 @@ def cylinder_paths(
     return amp, delay
 
 
-@njit(cache=True, nogil=True)
+@jit
 def synthesize(
     out: NDArray[np.float64],
     channel: NDArray[np.int64],
@@ -163,18 +164,30 @@ def synthesize(
     rate: float,
     oversample: int,
 ) -> None:  # pragma: no cover (compiled)
-    """Add the two-way pulse of every path into ``out`` (n_channels, n_samples), in place.
+    """Add the two-way pulse of every path into ``out``, in place.
 
-    Each path's delay is rounded to the table's sub-sample grid (``rate`` is the sample rate
-    times ``oversample``); its pulse starts at the first whole sample at or after it. Silent
-    paths and the part of a pulse past the record are skipped.
+    Each path's delay is rounded to the table's sub-sample grid; its pulse starts at the
+    first whole sample at or after it. Silent paths and the part of a pulse past the record
+    are skipped.
+
+    Args:
+        out: Channels of samples, (n_channels, n_samples), float64.
+        channel: Each path's channel, ``tx * n_rx + rx``.
+        amp: Each path's amplitude, ADC counts.
+        delay: Each path's delay, seconds.
+        table: The two-way pulse at each sub-sample phase, (oversample, taps).
+        rate: The sample rate times ``oversample``, Hz.
+        oversample: Sub-sample phases of ``table``.
     """
     n_samples, taps = out.shape[1], table.shape[1]
     for p in range(amp.size):
         a = amp[p]
-        if a == 0.0:
+        t = delay[p] * rate
+        # Silent, late and non-finite paths write nothing (a NaN index would write anywhere:
+        # numba does not check bounds).
+        if a == 0.0 or not np.isfinite(a) or not 0.0 <= t < n_samples * oversample:
             continue
-        m = np.int64(np.rint(delay[p] * rate))
+        m = np.int64(np.rint(t))
         n0 = -(-m // oversample)
         if n0 >= n_samples:
             continue
@@ -184,7 +197,7 @@ def synthesize(
             out[ch, n0 + tap] += a * row[tap]
 
 
-@njit(cache=True, nogil=True)
+@jit
 def digitize(
     out: NDArray[np.float64],
     echoes: NDArray[np.float64],
@@ -198,11 +211,23 @@ def digitize(
 ) -> None:  # pragma: no cover (compiled)
     """The rig and the ADC: ``out[i]`` is flat sample ``samples[i]`` of the capture.
 
-    Background, noise, rounding to whole counts and clipping to the ADC's range. ``out``
-    may be ``echoes`` itself when ``samples`` is every index. ``noise_bits`` (one per
-    sample of the whole capture, or empty for a noise-free capture) index ``normal``, the
-    inverse-CDF table of :func:`sonar_env.acoustics.simulator.gaussian_noise`, which draws
-    the same bits; the noise is float32 as there.
+    Background, noise, rounding to whole counts (half to even) and clipping to the ADC's
+    range; the noise is float32, as :func:`~sonar_env.acoustics.simulator.gaussian_noise`
+    makes it from the same bits.
+
+    Args:
+        out: Output, (len(samples),); may be ``echoes`` itself when ``samples`` is every
+            index (sample i is read before it is written).
+        echoes: The noise-free echoes of the whole capture, flat.
+        samples: Flat indices into the capture, each in ``[0, echoes.size)`` (unchecked:
+            the caller validates).
+        background: The rig's crosstalk, flat, as ``echoes``.
+        noise_bits: One uniform 16-bit draw per sample of the whole capture
+            (:func:`~sonar_env.acoustics.simulator.noise_bits`), or empty: noise-free.
+        normal: The inverse-CDF table the bits index (65,536 float32 values).
+        sigma: Noise standard deviation, ADC counts.
+        lo: Lowest ADC count.
+        hi: Highest ADC count.
     """
     noisy = noise_bits.size > 0
     s32 = np.float32(sigma)
@@ -214,7 +239,7 @@ def digitize(
         out[i] = min(max(np.rint(v), lo), hi)
 
 
-@njit(cache=True, nogil=True)
+@jit
 def first_order_capture(
     out: NDArray[np.float64],
     cx: NDArray[np.float64],

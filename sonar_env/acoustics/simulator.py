@@ -121,6 +121,7 @@ class EchoSimulator:
             int, tuple[Scene, tuple[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
         ] = {}
         self._all_samples = np.arange(self.n * self.n * r.n_samples)
+        self._all_samples.setflags(write=False)  # typed as the sensor's (read-only) gate
         self._lo = -float(r.full_scale)
         self._hi = float(r.full_scale - 1)
 
@@ -265,7 +266,7 @@ class EchoSimulator:
         size = echoes.size
         bits = _NO_NOISE
         if rng is not None and self.rig.noise_lsb > 0:
-            bits = rng.bit_generator.random_raw(-(-size // 4)).view(np.uint16)
+            bits = noise_bits(rng, size)
         kernels.digitize(
             out,
             echoes,
@@ -295,7 +296,9 @@ class EchoSimulator:
             cache.clear()
         world = scene.centers
         xy = (np.ascontiguousarray(world[:, 0]), np.ascontiguousarray(world[:, 1]))
-        radii = np.ascontiguousarray(scene.radii, dtype=np.float64)
+        # Own, writable copies: a kernel is compiled once per argument type, and numba
+        # types a read-only array (the scene's cached ones) apart from a writable one.
+        radii = np.array(scene.radii, dtype=np.float64)
         cache[id(scene)] = (scene, xy, radii)
         return xy, radii
 
@@ -464,6 +467,15 @@ def _normal_table() -> NDArray[np.float32]:
     return table
 
 
+def noise_bits(rng: np.random.Generator, size: int) -> NDArray[np.uint16]:
+    """``size`` uniform 16-bit draws of ``rng``: the indices of the noise table.
+
+    Four to a raw 64-bit output of the bit generator; every noise sample of the simulator
+    comes from here, so a capture's noise advances ``rng`` by ``ceil(size / 4)`` outputs.
+    """
+    return rng.bit_generator.random_raw(-(-size // 4)).view(np.uint16)[:size]
+
+
 def gaussian_noise(
     rng: np.random.Generator, shape: tuple[int, ...], sigma: float
 ) -> NDArray[np.float32]:
@@ -481,9 +493,7 @@ def gaussian_noise(
     Returns:
         float32 noise of the given shape.
     """
-    size = math.prod(shape)
-    raw = rng.bit_generator.random_raw(-(-size // 4)).view(np.uint16)[:size]
-    noise = np.take(_normal_table(), raw).reshape(shape)
+    noise = np.take(_normal_table(), noise_bits(rng, math.prod(shape))).reshape(shape)
     noise *= np.float32(sigma)
     return noise
 

@@ -22,13 +22,14 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from sonar_env._jit import jit
 
 # --- polevl.c --------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, nogil=True)
+@jit
 def _polevl(x: float, coef: np.ndarray, n: int) -> float:
     """Evaluate ``coef[0] x^n + coef[1] x^(n-1) + ... + coef[n]`` (Horner, Cephes order).
 
@@ -46,7 +47,7 @@ def _polevl(x: float, coef: np.ndarray, n: int) -> float:
     return ans
 
 
-@numba.njit(cache=True, nogil=True)
+@jit
 def _p1evl(x: float, coef: np.ndarray, n: int) -> float:
     """Evaluate the monic polynomial ``x^n + coef[0] x^(n-1) + ... + coef[n-1]``.
 
@@ -67,7 +68,7 @@ def _p1evl(x: float, coef: np.ndarray, n: int) -> float:
 # --- trig.h (scipy, Josh Wilson 2020) --------------------------------------------------------
 
 
-@numba.njit(cache=True, nogil=True)
+@jit
 def _sinpi(x: float) -> float:
     """``sin(pi x)`` with the argument reduced exactly (mod 2) before the multiplication by pi.
 
@@ -89,7 +90,7 @@ def _sinpi(x: float) -> float:
     return -s * math.sin(math.pi * (r - 1.0))
 
 
-@numba.njit(cache=True, nogil=True)
+@jit
 def _cospi(x: float) -> float:
     """``cos(pi x)`` with the argument reduced exactly (mod 2) before the multiplication by pi.
 
@@ -188,7 +189,7 @@ _THPIO4 = 2.356194490192344928846982537459627163148  # 3 pi / 4
 _SQRT2OPI = 7.978845608028653558798921198687637369517e-1  # sqrt(2 / pi)
 
 
-@numba.njit(cache=True, nogil=True)
+@jit
 def j1(x: float) -> float:
     """Bessel function of the first kind of order one, ``J1(x)`` (Cephes ``j1``).
 
@@ -209,7 +210,7 @@ def j1(x: float) -> float:
     return _j1_nonneg(x)
 
 
-@numba.njit(cache=True, nogil=True)
+@jit
 def _j1_nonneg(x: float) -> float:
     """``J1(x)`` for ``x >= 0`` (or nan); the body of :func:`j1`.
 
@@ -348,7 +349,7 @@ _FRESNL_GD = np.array(  # leading 1.0 omitted (p1evl)
 )
 
 
-@numba.njit(cache=True, nogil=True)
+@jit
 def fresnel(x: float) -> tuple[float, float]:
     """Fresnel integrals ``S(x)`` and ``C(x)`` (Cephes ``fresnl``), in scipy's order.
 

@@ -76,9 +76,10 @@ class AcquisitionBackend(abc.ABC):
         """Only some samples of a capture: ``acquire(pose, rng).echoes.reshape(-1)[samples]``.
 
         A reconstruction reads only the samples of its range gate (about a third of a
-        capture for the default ROI). A backend that can produce just those (the simulator;
-        a board whose firmware sends a window) overrides this; the default takes a whole
-        capture and picks them, so every backend supports it.
+        capture for the default ROI). A backend that can produce just those more cheaply
+        (the simulator skips the noise of the rest; a board whose firmware sends a window)
+        overrides this; the default takes a whole capture and picks them, so every backend
+        supports it.
 
         Args:
             pose: Where the bar is in the world.

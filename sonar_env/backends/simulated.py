@@ -66,8 +66,12 @@ class SimulatedBackend(AcquisitionBackend):
     ) -> NDArray[np.float64]:
         """The picked samples of a capture, bit for bit those of :meth:`acquire`.
 
-        Noise, rounding and clipping run on the picked samples only; ``rng`` advances as
-        for a whole capture.
+        The echoes are synthesised whole (cheap); noise, rounding and clipping run on the
+        picked samples only, and ``rng`` advances as for a whole capture. A subclass that
+        overrides :meth:`acquire` (a fault model, say) gets the interface's default, which
+        goes through its :meth:`acquire`.
         """
+        if type(self).acquire is not SimulatedBackend.acquire:
+            return super().acquire_samples(pose, samples, rng)
         self._sequence += 1
         return self.simulator.acquire_batch([self.scene], [pose], [rng], samples)[0]

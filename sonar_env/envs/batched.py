@@ -11,7 +11,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from recon.baseband import _polyphase
 from sonar_env.acoustics.simulator import _cached
 from sonar_env.envs.sonar_mapping import SonarMappingEnv, encode_maps
 from sonar_env.geometry import Pose
@@ -30,8 +29,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
 
     ``num_envs`` copies of :class:`~sonar_env.envs.sonar_mapping.SonarMappingEnv` stepped
     together. Each step runs one batched acquisition (:meth:`EchoSimulator.acquire_batch`),
-    one baseband transform of the range-gated samples, one batched OMP solve and one
-    vectorised map fusion and score for all sub-envs, instead of ``num_envs`` of each.
+    one baseband transform of the range-gated samples, one batched OMP solve, one compiled
+    map fusion call and one vectorised score for all sub-envs, instead of ``num_envs`` of
+    each.
     Scene generation, motion and every random number stay per sub-env, from its own
     ``np_random``: seeded with ``s``, sub-env ``i`` is seeded ``s + i`` as in
     :class:`gymnasium.vector.SyncVectorEnv`, and the episodes are those of a
@@ -156,29 +156,12 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
 
     # ------------------------------------------------------------------ setup
     def _init_sensor(self, env: SonarMappingEnv) -> None:
-        sensor, H = env.sensor, env.sensing_matrix
+        sensor = env.sensor
         self._solve = sensor._solve
-        self._dtype = sensor._dtype
-        self._transform = H.transform
-        self._gate = sensor.gate
-        raw_length = H.raw_length
-        background = np.zeros(raw_length) if sensor.background is None else sensor.background
-        self._baseband: tuple[int, NDArray[np.float64], NDArray[np.complex128] | None] | None = None
-        if H.representation == "baseband" and self._gate is not None and not self._observe_echoes:
-            # Range gate on the raw side: only the blocks feeding gated baseband rows are
-            # simulated, noised, rounded and transformed (a third of the capture).
-            d = H.decimation
-            blocks = np.flatnonzero(self._gate)
-            self._samples: NDArray[np.int64] | None = (blocks[:, None] * d + np.arange(d)).reshape(
-                -1
-            )
-            real, _, phase = _polyphase(H.n_samples, H.sample_rate, float(H.carrier_hz), d)  # type: ignore[arg-type]
-            block_phase = None if phase is None else phase[blocks % (H.n_samples // d)]
-            self._baseband = (d, real, block_phase)
-            self._background = background[self._samples]
-        else:
-            self._samples = None
-            self._background = background
+        self._measure = sensor._measure  # background, baseband, gate and cast, precomputed
+        # As the single env: without the echoes observation only the range gate's samples
+        # are noised, rounded and transformed (a third of the capture).
+        self._samples = None if self._observe_echoes else sensor.samples
 
     def _init_map(self, env: SonarMappingEnv) -> None:
         world, roi = self.world, self.roi
@@ -216,9 +199,6 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._valid = pad(getattr(self, "_valid", None), *grow)
         self._resolved = pad(getattr(self, "_resolved", None), *grow)
         self._shadowed_at_start = pad(getattr(self, "_shadowed_at_start", None), *grow)
-        obstacles = getattr(self, "_obstacles", np.zeros((n, 0, 2)))
-        self._obstacles = np.zeros((n, k, 2))
-        self._obstacles[:, :old] = obstacles
         cells = getattr(self, "_near_cells", np.zeros((n, 0, 1), dtype=np.int64))
         self._near_cells = np.full((n, k, cells.shape[2]), self._no_cell, dtype=np.int64)
         self._near_cells[:, :old] = cells
@@ -355,7 +335,6 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             # score_map's distances, once per episode and only near each obstacle: which
             # cells count for which obstacle.
             centers = scene.centers
-            self._obstacles[i, :k] = centers
             ij = np.floor((centers - self.world.origin) / self.world.resolution).astype(np.int64)
             di, dj = self._near_window
             ii, jj = ij[:, 0, None] + di, ij[:, 1, None] + dj  # (k, w)
@@ -393,15 +372,11 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         reached: list[Pose],
         cost: NDArray[np.float64],
     ) -> None:
-        """Robot.allowed for the movers at once, then the moves that are allowed."""
-        motion = self.envs[0].robot.config
-        x = np.array([p.x for p in reached])
-        y = np.array([p.y for p in reached])
-        inside = self.world.contains(np.stack([x, y], axis=-1), motion.workspace_margin)
-        obstacles = self._obstacles[idx]
-        d = np.hypot(obstacles[:, :, 0] - x[:, None], obstacles[:, :, 1] - y[:, None])
-        clear = np.all((d >= motion.min_obstacle_distance) | ~self._valid[idx], axis=1)
-        blocked = ~(inside & clear)
+        """Robot.allowed for each mover (the single env's very test), then the allowed moves."""
+        blocked = [
+            not self.envs[i].robot.allowed(pose, self._scenes[i], self.world)
+            for i, pose in zip(idx.tolist(), reached, strict=True)
+        ]
         self._blocked[idx] = blocked
         for j, i in enumerate(idx.tolist()):
             before, target = self._pose[i], targets[j]
@@ -422,18 +397,10 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         if self._observe_echoes:
             full_scale = float(2 ** (self.envs[0].rig.adc_bits - 1))
             self._echoes[idx] = np.clip(x.astype(np.float32) / full_scale, -1.0, 1.0)
-        x -= self._background
-        if self._baseband is not None:
-            d, real, phase = self._baseband
-            g = (x.reshape(-1, d) @ real).view(np.complex128)[:, 0]
-            g = g.reshape(len(idx), -1)
-            if phase is not None:
-                g = g * phase
+        if self._samples is not None:
+            g = self._measure.from_samples(x)  # (B, rows), one fold for the batch
         else:
-            g = self._transform(x.T).T
-            if self._gate is not None:
-                g = g[:, self._gate]
-        g = np.ascontiguousarray(g, dtype=self._dtype)
+            g = np.stack([self._measure(capture) for capture in x])
         rec = self._solve(g.T)
         if self._observe_image:
             flat = np.asarray(rec.image, dtype=float).reshape(self.roi.n_cells, -1).T
@@ -503,7 +470,12 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         if self._as_image:
             occupancy = np.empty((n, 1, ny, nx), np.uint8)
             observed = np.empty((n, 1, ny, nx), np.uint8)
-            encode_maps(self.log_odds.reshape(-1), self.views.reshape(-1), occupancy, observed)
+            encode_maps(
+                self.log_odds.reshape(-1),
+                self.views.reshape(-1),
+                occupancy.reshape(-1),
+                observed.reshape(-1),
+            )
             obs: dict[str, NDArray[Any]] = {"occupancy": occupancy, "observed": observed}
         else:
             occ = 1.0 / (1.0 + np.exp(-self.log_odds))

@@ -10,10 +10,10 @@ from typing import Any, Literal, cast
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from numba import njit
 from numpy.typing import NDArray
 
 from recon import RoiGrid, SensingMatrix
+from sonar_env._jit import jit
 from sonar_env.acoustics import Medium, Rig, occlusion
 from sonar_env.backends.base import AcquisitionBackend
 from sonar_env.backends.simulated import SimulatedBackend
@@ -479,7 +479,10 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             occupancy = np.empty((1, ny, nx), np.uint8)
             observed = np.empty((1, ny, nx), np.uint8)
             encode_maps(
-                self.map.log_odds.reshape(-1), self.map.views.reshape(-1), occupancy, observed
+                self.map.log_odds.reshape(-1),
+                self.map.views.reshape(-1),
+                occupancy.reshape(-1),
+                observed.reshape(-1),
             )
             obs: dict[str, NDArray[Any]] = {"occupancy": occupancy, "observed": observed}
         else:
@@ -557,24 +560,28 @@ def _fit(difficulty: ScenarioConfig, preset: ScenarioConfig) -> ScenarioConfig:
     )
 
 
-@njit(cache=True, nogil=True)
+@jit
 def encode_maps(
     log_odds: NDArray[np.float64],
     views: NDArray[np.int32],
     occupancy: NDArray[np.uint8],
     observed: NDArray[np.uint8],
 ) -> None:  # pragma: no cover (compiled)
-    """The image observation of flat maps, into ``occupancy`` and ``observed`` (any shape).
+    """The image observation of flat maps, written into ``occupancy`` and ``observed``.
 
     Occupancy probability times 255, rounded half to even as ``np.rint``; views times 17,
-    saturating at 15 views (255).
+    saturating at 15 views (255). The batched env passes its whole stack of maps at once.
+
+    Args:
+        log_odds: Log-odds of the cells, flat (n_cells,).
+        views: Views of the cells, flat int32.
+        occupancy: Output, flat uint8 of the same length.
+        observed: Output, flat uint8 of the same length.
     """
-    occ = occupancy.reshape(-1)
-    seen = observed.reshape(-1)
     for i in range(log_odds.size):
         if log_odds[i] == 0.0:
-            occ[i] = 128  # unknown, most of the map: rint(0.5 * 255) without the exp
+            occupancy[i] = 128  # unknown, most of the map: rint(0.5 * 255) without the exp
         else:
             p = 1.0 / (1.0 + np.exp(-log_odds[i]))  # OccupancyMap.probability
-            occ[i] = np.uint8(np.rint(p * 255.0))
-        seen[i] = np.uint8(min(views[i], 15) * 17)
+            occupancy[i] = np.uint8(np.rint(p * 255.0))
+        observed[i] = np.uint8(min(views[i], 15) * 17)
