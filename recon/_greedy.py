@@ -67,7 +67,6 @@ class GramModel:
                 "greedy solvers cannot tell those cells apart; merge or drop one of each pair"
             )
         self.G = G
-        self.GT = np.ascontiguousarray(G.T)  # GT[j] is column j of G as a row
 
 
 def gram_model(cache: dict[str, Any], H: NDArray) -> GramModel:
