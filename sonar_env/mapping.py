@@ -131,6 +131,9 @@ class OccupancyMap:
         self.config = config or FusionConfig()
         self.obstacle_radius = obstacle_radius
         self._centers = world.centers.reshape(-1, 2)
+        ny, nx = world.shape
+        self._grids: tuple[float | int, ...] = (*world.origin, world.resolution, nx, ny)
+        self._grids += (*roi.center, roi.pitch, roi.rows, roi.cols)
         self.log_odds = np.zeros(world.shape)
         self.views = np.zeros(world.shape, dtype=np.int32)
         self.hits = np.zeros(world.shape, dtype=np.int32)
@@ -204,25 +207,8 @@ class OccupancyMap:
         )
 
     def _frame(self, pose: Pose) -> tuple[Any, ...]:
-        """The scalars the kernels take: the pose, the world grid and the ROI grid."""
-        w, r = self.world, self.roi
-        ny, nx = w.shape
-        return (
-            pose.x,
-            pose.y,
-            math.cos(pose.heading),
-            math.sin(pose.heading),
-            w.origin[0],
-            w.origin[1],
-            w.resolution,
-            nx,
-            ny,
-            r.center[0],
-            r.center[1],
-            r.pitch,
-            r.rows,
-            r.cols,
-        )
+        """The scalars the kernels take: the pose, then the world grid and the ROI grid."""
+        return (pose.x, pose.y, math.cos(pose.heading), math.sin(pose.heading), *self._grids)
 
     def cells_of(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
         """Flat indices of the distinct world cells holding ``points`` (outside ones dropped)."""
@@ -272,14 +258,13 @@ class OccupancyMap:
         Returns:
             The score, equal to ``score_map(self.occupied_points(), obstacles, tolerance)``.
         """
-        w = self.world
-        nx = w.shape[1]
+        x0, y0, res, nx = self._grids[:4]
         resolved, fp, tp = _score_cells(
             self.log_odds.reshape(-1),
             self.config.occupied,
-            w.origin[0],
-            w.origin[1],
-            w.resolution,
+            x0,
+            y0,
+            res,
             nx,
             np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 2),
             float(tolerance),

@@ -127,7 +127,7 @@ class ScenarioGenerator:
         """A start pose near the middle of the arena's -x edge, facing +x."""
         x0, y0, _, h = self.arena
         c = self.config
-        jx, jy, jh = rng.uniform(-1.0, 1.0, 3)
+        jx, jy, jh = rng.uniform(-1.0, 1.0, 3).tolist()
         return Pose(
             x0 + 0.05 + c.start_jitter_xy * jx,
             y0 + h / 2 + c.start_jitter_xy * jy,
@@ -172,8 +172,8 @@ class ScenarioGenerator:
         if c.mode == "occluded":
             # Plant occluder/shadowed pairs on the line of sight from the bar's centre.
             for _ in range(min(c.min_shadowed, n // 2)):
-                ox, oy = rng.uniform(-0.5, 0.5, 2)
-                fx, fy = cx + float(ox) * c.cluster_radius, cy + float(oy) * c.cluster_radius
+                ox, oy = rng.uniform(-0.5, 0.5, 2).tolist()
+                fx, fy = cx + ox * c.cluster_radius, cy + oy * c.cluster_radius
                 rx, ry = fx - start.x, fy - start.y
                 norm = math.hypot(rx, ry)
                 depth = float(rng.uniform(*c.shadow_depth))

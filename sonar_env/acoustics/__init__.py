@@ -12,6 +12,7 @@ from sonar_env.acoustics.simulator import (
     echoes,
     gaussian_noise,
     occlusion,
+    occlusion_simulator,
 )
 
 __all__ = [
@@ -25,6 +26,7 @@ __all__ = [
     "gaussian_noise",
     "leg_transmission",
     "occlusion",
+    "occlusion_simulator",
     "piston_directivity",
     "pulse_table",
     "speed_of_sound",

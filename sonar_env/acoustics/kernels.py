@@ -208,7 +208,7 @@ def digitize(
     sigma: float,
     lo: float,
     hi: float,
-) -> None:  # pragma: no cover (compiled)
+) -> int:  # pragma: no cover (compiled)
     """The rig and the ADC: ``out[i]`` is flat sample ``samples[i]`` of the capture.
 
     Background, noise, rounding to whole counts (half to even) and clipping to the ADC's
@@ -219,8 +219,8 @@ def digitize(
         out: Output, (len(samples),); may be ``echoes`` itself when ``samples`` is every
             index (sample i is read before it is written).
         echoes: The noise-free echoes of the whole capture, flat.
-        samples: Flat indices into the capture, each in ``[0, echoes.size)`` (unchecked:
-            the caller validates).
+        samples: Flat indices into the capture; one outside ``[0, echoes.size)`` gets NaN
+            and is counted.
         background: The rig's crosstalk, flat, as ``echoes``.
         noise_bits: One uniform 16-bit draw per sample of the whole capture
             (:func:`~sonar_env.acoustics.simulator.noise_bits`), or empty: noise-free.
@@ -228,15 +228,24 @@ def digitize(
         sigma: Noise standard deviation, ADC counts.
         lo: Lowest ADC count.
         hi: Highest ADC count.
+
+    Returns:
+        How many of ``samples`` lie outside the capture (0 when all is well).
     """
     noisy = noise_bits.size > 0
     s32 = np.float32(sigma)
+    outside = 0
     for i in range(samples.size):
         k = samples[i]
+        if not 0 <= k < echoes.size:
+            outside += 1
+            out[i] = np.nan
+            continue
         v = echoes[k] + background[k]
         if noisy:
             v += np.float64(normal[noise_bits[k]] * s32)
         out[i] = min(max(np.rint(v), lo), hi)
+    return outside
 
 
 @jit
@@ -266,3 +275,33 @@ def first_order_capture(
     k_ = cx.size
     channel = np.repeat(np.arange(out.shape[0]), k_)
     synthesize(out, channel, amp.ravel(), delay.ravel(), table, rate, oversample)
+
+
+@jit
+def shadowed_poles(
+    cx: NDArray[np.float64],
+    cy: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    ka: float,
+    wavelength: float,
+    threshold: float,
+) -> NDArray[np.bool_]:  # pragma: no cover (compiled)
+    """Per pole of a wall-free scene, whether most of its (tx, rx) paths are shadowed.
+
+    :meth:`~sonar_env.acoustics.simulator.EchoSimulator.occlusion`'s ``shadowed``, in one
+    call: a path is shadowed when its two-way transmission is below ``threshold``
+    (amplitude), and a pole when more than half of its paths are.
+    """
+    transmission = legs(cx, cy, radii, px, py, ka, wavelength)[4]
+    n, k_ = transmission.shape
+    out = np.zeros(k_, np.bool_)
+    for k in range(k_):
+        count = 0
+        for i in range(n):
+            for j in range(n):
+                if transmission[i, k] * transmission[j, k] < threshold:
+                    count += 1
+        out[k] = count / (n * n) > 0.5
+    return out

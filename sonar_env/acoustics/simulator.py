@@ -122,6 +122,7 @@ class EchoSimulator:
         ] = {}
         self._all_samples = np.arange(self.n * self.n * r.n_samples)
         self._all_samples.setflags(write=False)  # typed as the sensor's (read-only) gate
+        self._shadow_gain = 10.0 ** (SHADOW_THRESHOLD_DB / 20.0)
         self._lo = -float(r.full_scale)
         self._hi = float(r.full_scale - 1)
 
@@ -174,11 +175,11 @@ class EchoSimulator:
                 f"got {B}, {len(poses)}, {len(rngs)}"
             )
         size = self.n * self.n * self.rig.n_samples
-        if samples is None:
-            picked = self._all_samples
-        else:
+        picked = self._all_samples
+        if samples is not None:
+            # The bounds are checked by the kernel, as it reads (cheaper than min and max).
             picked = np.ascontiguousarray(samples, dtype=np.int64)
-            if picked.ndim != 1 or (picked.size and not 0 <= picked.min() <= picked.max() < size):
+            if picked.ndim != 1:
                 raise ValueError(f"samples must be flat indices in [0, {size}) of a capture")
         out = np.empty((B, picked.size))
         for b in range(B):
@@ -267,7 +268,7 @@ class EchoSimulator:
         bits = _NO_NOISE
         if rng is not None and self.rig.noise_lsb > 0:
             bits = noise_bits(rng, size)
-        kernels.digitize(
+        outside = kernels.digitize(
             out,
             echoes,
             samples,
@@ -278,6 +279,11 @@ class EchoSimulator:
             self._lo,
             self._hi,
         )
+        if outside:
+            raise ValueError(
+                f"samples must be flat indices in [0, {size}) of a capture; "
+                f"{outside} of them are not"
+            )
 
     def _scene_arrays(
         self, scene: Scene
@@ -312,6 +318,21 @@ class EchoSimulator:
         dy = wy - pose.y
         return dx * c + dy * s, dy * c - dx * s
 
+    def shadowed(self, scene: Scene, pose: Pose) -> NDArray[np.bool_]:
+        """``occlusion(scene, pose).shadowed``: the per-pole labels alone, faster.
+
+        The scenario generator asks this of every candidate scene.
+        """
+        if len(scene) == 0:
+            return np.zeros(0, dtype=bool)
+        if scene.walls:
+            return np.asarray(self.occlusion(scene, pose).shadowed, dtype=bool)
+        (wx, wy), radii = self._scene_arrays(scene)
+        cx, cy = self._to_bar(wx, wy, pose)
+        return kernels.shadowed_poles(
+            cx, cy, radii, self._px, self._py, self.ka, self.wavelength, self._shadow_gain
+        )
+
     def occlusion(self, scene: Scene, pose: Pose) -> Occlusion:
         """Shadowing labels of every pole, from the transmission the echoes use."""
         n_cyl = len(scene)
@@ -322,7 +343,7 @@ class EchoSimulator:
         geo = self._legs(self._to_bar(wx, wy, pose), radii, self._walls_in_bar(scene, pose))
         t = geo["transmission"]
         gain = t[:, None, :] * t[None, :, :]
-        shadowed_paths = gain < 10.0 ** (SHADOW_THRESHOLD_DB / 20.0)
+        shadowed_paths = gain < self._shadow_gain
         shadowed = shadowed_paths.reshape(-1, n_cyl).mean(axis=0) > 0.5
         return Occlusion(gain, shadowed_paths, shadowed)
 
@@ -535,4 +556,13 @@ def occlusion(
     scene: Scene, pose: Pose, rig: Rig | None = None, medium: Medium | None = None
 ) -> Occlusion:
     """Shadowing labels of every pole in ``scene`` seen from ``pose`` (see :class:`Occlusion`)."""
-    return _cached(rig or Rig.paper(), medium or Medium(), True, False).occlusion(scene, pose)
+    return occlusion_simulator(rig, medium).occlusion(scene, pose)
+
+
+def occlusion_simulator(rig: Rig | None = None, medium: Medium | None = None) -> EchoSimulator:
+    """The simulator whose transmissions label shadowing (walls on, first order); shared.
+
+    Hold it to label many scenes: :meth:`EchoSimulator.shadowed` of it is what
+    :func:`occlusion` reports as ``shadowed``.
+    """
+    return _cached(rig or Rig.paper(), medium or Medium(), True, False)

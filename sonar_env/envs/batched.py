@@ -11,7 +11,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from sonar_env.acoustics.simulator import _cached
 from sonar_env.envs.sonar_mapping import SonarMappingEnv, encode_maps
 from sonar_env.geometry import Pose
 from sonar_env.mapping import fuse_batch
@@ -130,10 +129,6 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._observe_echoes = first.observe_echoes
         self.world, self.roi, self.rewards = first.world, first.roi, first.rewards
         self._simulator = first.backend.simulator  # type: ignore[attr-defined]
-        # SonarMappingEnv._shadowed's simulator, without its per-call cache look-up.
-        self._occlusion = _cached(first.rig, first.medium, True, False).occlusion
-        for env in self.envs:
-            env.generator.shadowed = self._labeller
 
         self._init_sensor(first)
         self._init_map(first)
@@ -210,11 +205,6 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         if m > cells.shape[2]:
             self._near_cells = np.full((*cells.shape[:2], m), self._no_cell, dtype=np.int64)
             self._near_cells[:, :, : cells.shape[2]] = cells
-
-    def _labeller(self, scene: Scene, pose: Pose) -> NDArray[np.bool_]:
-        if not len(scene):
-            return np.zeros(0, bool)
-        return self._occlusion(scene, pose).shadowed.astype(bool)
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
@@ -317,7 +307,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._scenes[i] = scene
         self._pose[i] = self._true_pose[i] = start
         shadowed = (
-            scenario.shadowed if scenario.shadowed is not None else self._labeller(scene, start)
+            scenario.shadowed
+            if scenario.shadowed is not None
+            else self.envs[i]._shadowed(scene, start)
         )
         k = len(scene)
         self._alloc_obstacles(k)

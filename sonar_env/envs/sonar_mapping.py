@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 from recon import RoiGrid, SensingMatrix
 from sonar_env._jit import jit
-from sonar_env.acoustics import Medium, Rig, occlusion
+from sonar_env.acoustics import Medium, Rig, occlusion_simulator
 from sonar_env.backends.base import AcquisitionBackend
 from sonar_env.backends.simulated import SimulatedBackend
 from sonar_env.envs.rewards import RewardConfig, RewardName, infogain_reward, shadow_reward
@@ -247,6 +247,7 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             self.backend, self.sensing_matrix, solver, solver_options, background=background
         )
         self.map = OccupancyMap(self.world, self.roi, fusion, self.scenario_config.radius)
+        self._labeller = occlusion_simulator(self.rig, self.medium)
         x0, y0 = self.world.origin
         self.generator = ScenarioGenerator(
             self.scenario_config, (x0, y0, self.world.width, self.world.height), self._shadowed
@@ -442,11 +443,9 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         self.map.fuse(self.pose, self.last_reading.detected)
 
     def _shadowed(self, scene: Scene, pose: Pose) -> NDArray[np.bool_]:
-        if len(scene) == 0:
-            return np.zeros(0, dtype=bool)
-        return np.asarray(
-            occlusion(scene, pose, rig=self.rig, medium=self.medium).shadowed, dtype=bool
-        )
+        # The labeller of sonar_env.acoustics.occlusion (walls, first order), held rather
+        # than looked up in its cache at every candidate scene.
+        return self._labeller.shadowed(scene, pose)
 
     def _score(self) -> tuple[NDArray[np.bool_], int]:
         s = self.map.score(self.scene.centers, self.resolve_tolerance)
@@ -458,18 +457,21 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
             # After STOP nothing was acquired: the entropy is unchanged and the gain is 0.
             value = infogain_reward(self.rewards, entropy_before, self.map.entropy())
         else:
-            new, lost = resolved & ~self._resolved, self._resolved & ~resolved
-            sh = self.shadowed_at_start
+            # A handful of obstacles: Python counts beat numpy's per-call overhead.
+            now, before = resolved.tolist(), self._resolved.tolist()
+            sh = self.shadowed_at_start.tolist()
+            new = [a and not b for a, b in zip(now, before, strict=True)]
+            lost = [b and not a for a, b in zip(now, before, strict=True)]
             value = shadow_reward(
                 self.rewards,
-                int(new.sum()),
-                int((new & sh).sum()),
-                int(lost.sum()),
-                int((lost & sh).sum()),
+                sum(new),
+                sum(n and s for n, s in zip(new, sh, strict=True)),
+                sum(lost),
+                sum(n and s for n, s in zip(lost, sh, strict=True)),
                 fps - self._false_positives,
             )
             if final:
-                value -= self.rewards.unresolved_at_stop * int((~resolved).sum())
+                value -= self.rewards.unresolved_at_stop * now.count(False)
         self._resolved, self._false_positives = resolved, fps
         return value
 
@@ -524,19 +526,19 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         return obs
 
     def _info(self) -> dict[str, Any]:
-        sh = self.shadowed_at_start
+        # Tuples, not arrays: obstacle counts differ between the sub-envs of a vector env.
+        sh, res = tuple(self.shadowed_at_start.tolist()), tuple(self._resolved.tolist())
         return {
             "n_obstacles": len(self.scene),
-            "resolved": int(self._resolved.sum()),
-            "shadowed_at_start": int(sh.sum()),
-            "shadowed_resolved": int((self._resolved & sh).sum()),
+            "resolved": sum(res),
+            "shadowed_at_start": sum(sh),
+            "shadowed_resolved": sum(r and s for r, s in zip(res, sh, strict=True)),
             "false_positives": self._false_positives,
-            "exact_map": bool(self._resolved.all() and self._false_positives == 0),
+            "exact_map": all(res) and self._false_positives == 0,
             "moves": self._moves,
             "blocked": self._blocked,
-            # Tuples, not arrays: obstacle counts differ between the sub-envs of a vector env.
-            "shadowed_start_mask": tuple(sh.tolist()),
-            "resolved_mask": tuple(self._resolved.tolist()),
+            "shadowed_start_mask": sh,
+            "resolved_mask": res,
             "pose": self.pose.as_array(),
         }
 
