@@ -78,3 +78,21 @@ def test_empty_scene_occlusion():
 def test_wall_blocks_pole_behind_it():
     scene = Scene([(0.6, 0.0)], walls=[((0.4, -1.0), (0.4, 1.0))])
     assert occlusion(scene, Pose()).path_gain.max() == 0.0
+
+
+def test_shadowed_labels_equal_occlusion_with_and_without_walls():
+    from dataclasses import replace
+
+    from sonar_env.acoustics import occlusion_simulator
+    from sonar_env.scenarios import DIFFICULTIES, ScenarioGenerator
+
+    sim = occlusion_simulator()
+    rng = np.random.default_rng(0)
+    for walls in (False, True):
+        config = replace(DIFFICULTIES["hard"], walls=walls)
+        gen = ScenarioGenerator(config, (0.0, 0.0, 1.0, 1.0), lambda s, p: np.ones(len(s), bool))
+        for _ in range(150):
+            sc = gen.sample(rng)
+            pose = Pose(sc.start.x + rng.uniform(-0.2, 0.2), sc.start.y, rng.uniform(-1, 1))
+            assert np.array_equal(sim.shadowed(sc.scene, pose), occlusion(sc.scene, pose).shadowed)
+    assert sim.shadowed(Scene(), Pose()).shape == (0,)
