@@ -305,3 +305,98 @@ def shadowed_poles(
                     count += 1
         out[k] = count / (n * n) > 0.5
     return out
+
+
+@jit
+def first_order_batch(
+    out: NDArray[np.float64],
+    samples: NDArray[np.int64],
+    offsets: NDArray[np.int64],
+    wx: NDArray[np.float64],
+    wy: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    pose: NDArray[np.float64],
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    ka: float,
+    wavelength: float,
+    channel_amp: NDArray[np.float64],
+    attenuation: float,
+    c: float,
+    table: NDArray[np.float64],
+    rate: float,
+    oversample: int,
+    background: NDArray[np.float64],
+    noise_bits: NDArray[np.uint16],
+    noisy: NDArray[np.bool_],
+    normal: NDArray[np.float32],
+    sigma: float,
+    lo: float,
+    hi: float,
+    n_samples: int,
+) -> int:  # pragma: no cover (compiled)
+    """B wall-free captures, each :func:`first_order_capture` then :func:`digitize`: one call.
+
+    Args:
+        out: Output (B, len(samples)).
+        samples: Flat indices into a capture to keep.
+        offsets: Capture b's poles are ``offsets[b]:offsets[b + 1]`` of ``wx``, ``wy``,
+            ``radii`` (world coordinates).
+        wx: Pole centres, world x, all captures concatenated.
+        wy: Pole centres, world y.
+        radii: Pole radii.
+        pose: Per capture (x, y, cos heading, sin heading) of the bar.
+        px: Transducer positions along the bar's x.
+        py: Transducer positions along the bar's y.
+        ka: Wavenumber times aperture radius.
+        wavelength: Acoustic wavelength, metres.
+        channel_amp: Source counts times channel gain (n, n).
+        attenuation: Amplitude absorption, 1/m.
+        c: Speed of sound, m/s.
+        table: The two-way pulse at each sub-sample phase.
+        rate: The sample rate times ``oversample``, Hz.
+        oversample: Sub-sample phases of ``table``.
+        background: The rig's crosstalk, flat.
+        noise_bits: Per capture, one uniform 16-bit draw per sample of the whole capture
+            (B, n * n * n_samples); a row is ignored where ``noisy`` is False.
+        noisy: Per capture, whether it has noise.
+        normal: The inverse-CDF noise table.
+        sigma: Noise standard deviation, ADC counts.
+        lo: Lowest ADC count.
+        hi: Highest ADC count.
+        n_samples: Samples per channel.
+
+    Returns:
+        How many of ``samples`` lie outside a capture (0 when all is well).
+    """
+    n = px.size
+    echoes = np.empty((n * n, n_samples))
+    flat = echoes.reshape(-1)
+    no_bits = noise_bits[:0, 0]
+    outside = 0
+    for b in range(out.shape[0]):
+        echoes[:] = 0.0
+        k0, k1 = offsets[b], offsets[b + 1]
+        x, y, cb, sb = pose[b, 0], pose[b, 1], pose[b, 2], pose[b, 3]
+        # EchoSimulator._to_bar, the same operations.
+        dx = wx[k0:k1] - x
+        dy = wy[k0:k1] - y
+        first_order_capture(
+            echoes,
+            dx * cb + dy * sb,
+            dy * cb - dx * sb,
+            radii[k0:k1],
+            px,
+            py,
+            ka,
+            wavelength,
+            channel_amp,
+            attenuation,
+            c,
+            table,
+            rate,
+            oversample,
+        )
+        bits = noise_bits[b] if noisy[b] else no_bits
+        outside += digitize(out[b], flat, samples, background, bits, normal, sigma, lo, hi)
+    return outside

@@ -182,9 +182,67 @@ class EchoSimulator:
             if picked.ndim != 1:
                 raise ValueError(f"samples must be flat indices in [0, {size}) of a capture")
         out = np.empty((B, picked.size))
-        for b in range(B):
-            self._digitize(out[b], self._echo_sum(scenes[b], poses[b]).reshape(-1), picked, rngs[b])
-        return out.reshape(B, self.n, self.n, -1) if samples is None else out
+        if B == 0:
+            pass
+        elif self.second_order or (self.walls and any(sc.walls for sc in scenes)):
+            for b in range(B):
+                echoes = self._echo_sum(scenes[b], poses[b]).reshape(-1)
+                self._digitize(out[b], echoes, picked, rngs[b])
+        else:
+            self._first_order_batch(out, picked, scenes, poses, rngs)
+        return out.reshape(B, self.n, self.n, self.rig.n_samples) if samples is None else out
+
+    def _first_order_batch(
+        self,
+        out: NDArray[np.float64],
+        samples: NDArray[np.int64],
+        scenes: Sequence[Scene],
+        poses: Sequence[Pose],
+        rngs: Sequence[np.random.Generator | None],
+    ) -> None:
+        """:meth:`acquire_batch` of wall-free first-order scenes in one compiled call."""
+        B, size = len(scenes), self.n * self.n * self.rig.n_samples
+        arrays = [self._scene_arrays(sc) for sc in scenes]
+        offsets = np.zeros(B + 1, dtype=np.int64)
+        np.cumsum([len(r) for _, r in arrays], out=offsets[1:])
+        pose = np.array([(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in poses])
+        noisy = np.array([r is not None and self.rig.noise_lsb > 0 for r in rngs])
+        raw = np.empty((B, -(-size // 4)), dtype=np.uint64)  # rows of noise-free ones unread
+        for b, rng in enumerate(rngs):
+            if rng is not None and noisy[b]:
+                raw[b] = rng.bit_generator.random_raw(raw.shape[1])
+        outside = kernels.first_order_batch(
+            out,
+            samples,
+            offsets,
+            np.concatenate([xy[0] for xy, _ in arrays]),
+            np.concatenate([xy[1] for xy, _ in arrays]),
+            np.concatenate([r for _, r in arrays]),
+            pose.reshape(B, 4),
+            self._px,
+            self._py,
+            self.ka,
+            self.wavelength,
+            self.channel_amp,
+            self.attenuation,
+            self.c,
+            self.table,
+            self._rate,
+            self.oversample,
+            self._background_flat,
+            raw.view(np.uint16),
+            noisy,
+            _normal_table(),
+            self.rig.noise_lsb,
+            self._lo,
+            self._hi,
+            self.rig.n_samples,
+        )
+        if outside:
+            raise ValueError(
+                f"samples must be flat indices in [0, {size}) of a capture; "
+                f"{outside // B} of them are not"
+            )
 
     def expected(self, scene: Scene, pose: Pose) -> NDArray[np.float64]:
         """The noise-free echoes before crosstalk and the ADC, shape (n_tx, n_rx, n_samples)."""
