@@ -59,6 +59,22 @@ def vector_steps_per_s(mode: str, n_envs: int, seconds: float, seed: int = 0) ->
     return rate
 
 
+def reference_calls_per_s(seconds: float) -> float:
+    """Small numpy calls per second: how fast this machine is at what an env step is made of.
+
+    The shared 2-core VM's speed drifts by up to 1.7x between hours; this number drifts with
+    it, so ``steps_per_s_* / reference_calls_per_s`` compares runs made at different times.
+    """
+    a = np.ones(324, dtype=np.complex64)
+    b = np.ones(324, dtype=np.complex64)
+
+    def call() -> None:
+        np.multiply(a, b, out=b)
+        int(np.abs(b).argmax())
+
+    return _time(call, seconds)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env bench env`."""
     parser.add_argument("--json", type=Path, required=True, help="where to write the results")
@@ -79,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
                 "vector_entry_point", n, args.seconds
             )
     best = max(vector, key=vector.__getitem__)
+    reference = reference_calls_per_s(args.seconds)
     out = {
         "steps_per_s_single": single,
         "steps_per_s_vector": vector[best],
@@ -86,6 +103,9 @@ def run(args: argparse.Namespace) -> int:
         "n_envs": int(best.rsplit("_", 1)[1]),
         "vector_all": vector,
         "ratio_vector_to_single": vector[best] / single,
+        "reference_calls_per_s": reference,
+        "single_per_reference": single / reference,
+        "vector_per_reference": vector[best] / reference,
         "env": ENV_ID,
         "what": "random actions, resets inside the timed loop, default config (OMP-C, baseband H)",
         "cpu_count": os.cpu_count(),
