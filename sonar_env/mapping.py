@@ -413,6 +413,59 @@ def fuse_batch(
     )
 
 
+def score_batch(
+    log_odds: NDArray[np.float64],
+    obstacles: NDArray[np.float64],
+    counts: NDArray[np.int64],
+    world: WorldGrid,
+    occupied: float,
+    tolerance: float,
+) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+    """:meth:`OccupancyMap.score` of a stack of maps at once.
+
+    Args:
+        log_odds: Maps, shape (n_maps, ny * nx).
+        obstacles: True obstacle centres per map, padded: shape (n_maps, k, 2).
+        counts: How many of each map's ``k`` obstacles are real (the first ones).
+        world: The maps' grid.
+        occupied: Log-odds above which a cell is occupied.
+        tolerance: Distance (metres) within which a cell counts for an obstacle.
+
+    Returns:
+        ``resolved`` (n_maps, k), False at padding, and the false-positive cells per map.
+    """
+    ny, nx = world.shape
+    n_maps, k = obstacles.shape[:2]
+    counts = np.asarray(counts, dtype=np.int64)
+    if (
+        log_odds.shape != (n_maps, ny * nx)
+        or obstacles.shape[2:] != (2,)
+        or counts.shape != (n_maps,)
+        or (n_maps and not 0 <= counts.min() <= counts.max() <= k)
+    ):
+        raise ValueError(
+            f"score_batch needs log_odds (n_maps, {ny * nx}), obstacles (n_maps, k, 2) and "
+            f"counts (n_maps,) in [0, k]; got {log_odds.shape}, {obstacles.shape}, "
+            f"{counts.shape}"
+        )
+    resolved = np.zeros((n_maps, k), dtype=bool)
+    fps = np.zeros(n_maps, dtype=np.int64)
+    _score_batch(
+        np.ascontiguousarray(log_odds, dtype=np.float64),
+        np.ascontiguousarray(obstacles, dtype=np.float64),
+        counts,
+        float(occupied),
+        world.origin[0],
+        world.origin[1],
+        world.resolution,
+        nx,
+        float(tolerance),
+        resolved,
+        fps,
+    )
+    return resolved, fps
+
+
 # ---------------------------------------------------------------------- kernels
 # One reading touches a few hundred cells: in numpy that is ~60 calls of a few microseconds
 # each, as JIT-compiled loops one call. ``cache=True`` keeps the machine code beside the
@@ -646,3 +699,24 @@ def _fuse_batch(
             miss,
             clamp,
         )
+
+
+@jit
+def _score_batch(
+    log_odds: NDArray[np.float64],
+    obstacles: NDArray[np.float64],
+    counts: NDArray[np.int64],
+    occupied: float,
+    x0: float,
+    y0: float,
+    res: float,
+    nx: int,
+    tolerance: float,
+    resolved: NDArray[np.bool_],
+    fps: NDArray[np.int64],
+) -> None:  # pragma: no cover
+    for b in range(log_odds.shape[0]):
+        k = counts[b]
+        r, fp, _ = _score_cells(log_odds[b], occupied, x0, y0, res, nx, obstacles[b, :k], tolerance)
+        resolved[b, :k] = r
+        fps[b] = fp

@@ -10,7 +10,14 @@ import pytest
 from recon import RoiGrid
 from sonar_env import Pose
 from sonar_env.envs.sonar_mapping import encode_maps
-from sonar_env.mapping import FusionConfig, OccupancyMap, WorldGrid, fuse_batch, score_map
+from sonar_env.mapping import (
+    FusionConfig,
+    OccupancyMap,
+    WorldGrid,
+    fuse_batch,
+    score_batch,
+    score_map,
+)
 
 WORLD = WorldGrid(1.0, 1.0, 0.025)
 ROI = RoiGrid(18, 18, 0.0125, (0.60, 0.0))
@@ -165,3 +172,24 @@ def test_encode_maps_matches_the_numpy_formula():
     p = 1.0 / (1.0 + np.exp(-lo))
     assert np.array_equal(occ, np.rint(p * 255.0).astype(np.uint8))
     assert np.array_equal(seen, (np.minimum(views, 15) * 17).astype(np.uint8))
+
+
+def test_score_batch_equals_each_maps_score():
+    maps = [OccupancyMap(WORLD, ROI) for _ in range(4)]
+    for j, (pose, det) in enumerate(random_readings(80, 5)):
+        maps[j % 4].fuse(pose, det)
+    rng = np.random.default_rng(6)
+    counts = np.array([0, 1, 3, 2])
+    obstacles = np.zeros((4, 3, 2))
+    for m, (single, k) in enumerate(zip(maps, counts, strict=True)):
+        occ = single.occupied_points()
+        obstacles[m, :k] = rng.uniform(0, 1, (k, 2))
+        obstacles[m, : min(k, len(occ))] = occ[: min(k, len(occ))] + 0.01
+    log_odds = np.stack([single.log_odds.reshape(-1) for single in maps])
+    resolved, fps = score_batch(log_odds, obstacles, counts, WORLD, 0.5, 0.0375)
+    for m, (single, k) in enumerate(zip(maps, counts, strict=True)):
+        want = single.score(obstacles[m, :k], 0.0375)
+        assert np.array_equal(resolved[m, :k], want.resolved) and not resolved[m, k:].any()
+        assert fps[m] == want.false_positive_cells
+    with pytest.raises(ValueError, match="counts"):
+        score_batch(log_odds, obstacles, np.array([0, 1, 4, 2]), WORLD, 0.5, 0.0375)

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from sonar_env.envs.sonar_mapping import SonarMappingEnv, encode_maps
 from sonar_env.geometry import Pose
-from sonar_env.mapping import fuse_batch
+from sonar_env.mapping import fuse_batch, score_batch
 from sonar_env.robot import Action, motion_cost
 from sonar_env.scene import Scene
 
@@ -165,18 +165,13 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._n_cells = ny * nx
         self._fusion = env.map.config
         self._obstacle_radius = env.map.obstacle_radius
-        self._centers = world.centers.reshape(-1, 2)
         self._roi_centers = roi.centers
+        self._tolerance = env.resolve_tolerance
         n = self.num_envs
         self.log_odds = np.zeros((n, self._n_cells))
         self.views = np.zeros((n, self._n_cells), dtype=np.int32)
         self.hits = np.zeros((n, self._n_cells), dtype=np.int32)
-        self._near_any = np.zeros((n, self._n_cells), dtype=bool)
-        self._no_cell = n * self._n_cells  # index of a padding cell past the last map
-        # Cells around an obstacle's cell that can lie within the resolve tolerance.
-        m = math.ceil(env.resolve_tolerance / world.resolution) + 1
-        dj, di = np.meshgrid(np.arange(-m, m + 1), np.arange(-m, m + 1), indexing="ij")
-        self._near_window = (di.reshape(-1), dj.reshape(-1))
+        self._counts = np.zeros(n, dtype=np.int64)  # obstacles per sub-env
 
     def _alloc_obstacles(self, k: int) -> None:
         """Per-obstacle arrays padded to ``k`` obstacles (grown when a scene has more)."""
@@ -194,17 +189,10 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._valid = pad(getattr(self, "_valid", None), *grow)
         self._resolved = pad(getattr(self, "_resolved", None), *grow)
         self._shadowed_at_start = pad(getattr(self, "_shadowed_at_start", None), *grow)
-        cells = getattr(self, "_near_cells", np.zeros((n, 0, 1), dtype=np.int64))
-        self._near_cells = np.full((n, k, cells.shape[2]), self._no_cell, dtype=np.int64)
-        self._near_cells[:, :old] = cells
+        obstacles = getattr(self, "_obstacles", np.zeros((n, 0, 2)))
+        self._obstacles = np.zeros((n, k, 2))
+        self._obstacles[:, :old] = obstacles
         self._k = k
-
-    def _alloc_near(self, m: int) -> None:
-        """Room for ``m`` cells within tolerance of one obstacle (grown when needed)."""
-        cells = self._near_cells
-        if m > cells.shape[2]:
-            self._near_cells = np.full((*cells.shape[:2], m), self._no_cell, dtype=np.int64)
-            self._near_cells[:, :, : cells.shape[2]] = cells
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
@@ -321,24 +309,8 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._shadowed_at_start[i] = False
         self._shadowed_at_start[i, :k] = shadowed
         self._resolved[i] = False
-        self._near_any[i] = False
-        self._near_cells[i] = self._no_cell
-        if k:
-            # score_map's distances, once per episode and only near each obstacle: which
-            # cells count for which obstacle.
-            centers = scene.centers
-            ij = np.floor((centers - self.world.origin) / self.world.resolution).astype(np.int64)
-            di, dj = self._near_window
-            ii, jj = ij[:, 0, None] + di, ij[:, 1, None] + dj  # (k, w)
-            ok = (ii >= 0) & (ii < self._nx) & (jj >= 0) & (jj < self._ny)
-            cells = np.where(ok, jj * self._nx + ii, 0)
-            d = np.linalg.norm(self._centers[cells] - centers[:, None, :], axis=-1)
-            near = ok & (d <= self.envs[i].resolve_tolerance)
-            self._alloc_near(int(near.sum(axis=1).max()))
-            self._near_any[i, cells[near]] = True
-            for j in range(k):
-                hit = cells[j, near[j]] + i * self._n_cells
-                self._near_cells[i, j, : len(hit)] = hit
+        self._obstacles[i, :k] = scene.centers
+        self._counts[i] = k
         self._false_positives[i] = 0
         self._moves[i] = 0
         self._blocked[i] = False
@@ -418,12 +390,15 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         )
 
     def _score(self) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
-        """score_map of every sub-env: resolved obstacles (padded) and false-positive cells."""
-        occupied = self.log_odds > self._fusion.occupied
-        flat = np.append(occupied.reshape(-1), False)  # the padding cell is never occupied
-        resolved = np.asarray(flat[self._near_cells].any(axis=2))
-        fps = np.count_nonzero(occupied & ~self._near_any, axis=1)
-        return resolved, fps.astype(np.int64)
+        """OccupancyMap.score of every sub-env: resolved obstacles (padded), false positives."""
+        return score_batch(
+            self.log_odds,
+            self._obstacles,
+            self._counts,
+            self.world,
+            self._fusion.occupied,
+            self._tolerance,
+        )
 
     def _score_into_state(self, idx: NDArray[np.int64]) -> None:
         resolved, fps = self._score()
