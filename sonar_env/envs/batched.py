@@ -29,7 +29,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     ``num_envs`` copies of :class:`~sonar_env.envs.sonar_mapping.SonarMappingEnv` stepped
     together. Each step runs one batched acquisition (:meth:`EchoSimulator.acquire_batch`),
     one baseband transform of the range-gated samples, one batched OMP solve, one compiled
-    map fusion call and one vectorised score for all sub-envs, instead of ``num_envs`` of
+    map fusion call and one compiled score for all sub-envs, instead of ``num_envs`` of
     each.
     Scene generation, motion and every random number stay per sub-env, from its own
     ``np_random``: seeded with ``s``, sub-env ``i`` is seeded ``s + i`` as in
