@@ -116,6 +116,19 @@ class EchoSimulator:
         self._eye = np.eye(self.n, dtype=bool)
         self.background = self._crosstalk()
         self._background_flat = self.background.reshape(-1)
+        # The rig and air as the capture kernels take them, after the poles' arguments.
+        self._capture_constants = (
+            self._px,
+            self._py,
+            self.ka,
+            self.wavelength,
+            self.channel_amp,
+            self.attenuation,
+            self.c,
+            self.table,
+            self._rate,
+            self.oversample,
+        )
         self._channel_cache: dict[int, NDArray[np.int64]] = {}
         self._scenes: dict[
             int, tuple[Scene, tuple[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
@@ -219,16 +232,7 @@ class EchoSimulator:
             np.concatenate([xy[1] for xy, _ in arrays]),
             np.concatenate([r for _, r in arrays]),
             pose.reshape(B, 4),
-            self._px,
-            self._py,
-            self.ka,
-            self.wavelength,
-            self.channel_amp,
-            self.attenuation,
-            self.c,
-            self.table,
-            self._rate,
-            self.oversample,
+            *self._capture_constants,
             self._background_flat,
             raw.view(np.uint16),
             noisy,
@@ -297,16 +301,7 @@ class EchoSimulator:
             cx,
             cy,
             radii,
-            self._px,
-            self._py,
-            self.ka,
-            self.wavelength,
-            self.channel_amp,
-            self.attenuation,
-            self.c,
-            self.table,
-            self._rate,
-            self.oversample,
+            *self._capture_constants,
         )
         return out
 
