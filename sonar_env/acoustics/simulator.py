@@ -215,22 +215,37 @@ class EchoSimulator:
     ) -> None:
         """:meth:`acquire_batch` of wall-free first-order scenes in one compiled call."""
         B, size = len(scenes), self.n * self.n * self.rig.n_samples
+        n_raw = -(-size // 4)
         arrays = [self._scene_arrays(sc) for sc in scenes]
-        offsets = np.zeros(B + 1, dtype=np.int64)
-        np.cumsum([len(r) for _, r in arrays], out=offsets[1:])
         pose = np.array([(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in poses])
         noisy = np.array([r is not None and self.rig.noise_lsb > 0 for r in rngs])
-        raw = np.empty((B, -(-size // 4)), dtype=np.uint64)  # rows of noise-free ones unread
-        for b, rng in enumerate(rngs):
-            if rng is not None and noisy[b]:
-                raw[b] = rng.bit_generator.random_raw(raw.shape[1])
+        if B == 1:
+            # One capture (a sensor's gated reading, every env step): no concatenation.
+            (wx, wy), radii = arrays[0]
+            offsets = np.array([0, len(radii)], dtype=np.int64)
+            rng = rngs[0]
+            raw = (
+                rng.bit_generator.random_raw(n_raw).reshape(1, -1)
+                if rng is not None and noisy[0]
+                else np.zeros((1, n_raw), dtype=np.uint64)
+            )
+        else:
+            offsets = np.zeros(B + 1, dtype=np.int64)
+            np.cumsum([len(r) for _, r in arrays], out=offsets[1:])
+            wx = np.concatenate([xy[0] for xy, _ in arrays])
+            wy = np.concatenate([xy[1] for xy, _ in arrays])
+            radii = np.concatenate([r for _, r in arrays])
+            raw = np.empty((B, n_raw), dtype=np.uint64)  # rows of noise-free ones unread
+            for b, rng in enumerate(rngs):
+                if rng is not None and noisy[b]:
+                    raw[b] = rng.bit_generator.random_raw(n_raw)
         outside = kernels.first_order_batch(
             out,
             samples,
             offsets,
-            np.concatenate([xy[0] for xy, _ in arrays]),
-            np.concatenate([xy[1] for xy, _ in arrays]),
-            np.concatenate([r for _, r in arrays]),
+            wx,
+            wy,
+            radii,
             pose.reshape(B, 4),
             *self._capture_constants,
             self._background_flat,
