@@ -154,9 +154,7 @@ class EchoSimulator:
         Returns:
             Signed, quantised ADC counts as float64.
         """
-        x = self._echo_sum(scene, pose).reshape(-1)
-        self._digitize(x, x, self._all_samples, rng)
-        return x.reshape(self.n, self.n, self.rig.n_samples)
+        return self.acquire_batch([scene], [pose], [rng])[0]
 
     def acquire_batch(
         self,
@@ -215,7 +213,6 @@ class EchoSimulator:
     ) -> None:
         """:meth:`acquire_batch` of wall-free first-order scenes in one compiled call."""
         B, size = len(scenes), self.n * self.n * self.rig.n_samples
-        n_raw = -(-size // 4)
         arrays = [self._scene_arrays(sc) for sc in scenes]
         pose = np.array([(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in poses])
         noisy = np.array([r is not None and self.rig.noise_lsb > 0 for r in rngs])
@@ -224,10 +221,10 @@ class EchoSimulator:
             (wx, wy), radii = arrays[0]
             offsets = np.array([0, len(radii)], dtype=np.int64)
             rng = rngs[0]
-            raw = (
-                rng.bit_generator.random_raw(n_raw).reshape(1, -1)
+            bits = (
+                noise_bits(rng, size)[None]
                 if rng is not None and noisy[0]
-                else np.zeros((1, n_raw), dtype=np.uint64)
+                else np.empty((1, size), dtype=np.uint16)  # unread
             )
         else:
             offsets = np.zeros(B + 1, dtype=np.int64)
@@ -235,10 +232,10 @@ class EchoSimulator:
             wx = np.concatenate([xy[0] for xy, _ in arrays])
             wy = np.concatenate([xy[1] for xy, _ in arrays])
             radii = np.concatenate([r for _, r in arrays])
-            raw = np.empty((B, n_raw), dtype=np.uint64)  # rows of noise-free ones unread
+            bits = np.empty((B, size), dtype=np.uint16)  # rows of noise-free ones unread
             for b, rng in enumerate(rngs):
                 if rng is not None and noisy[b]:
-                    raw[b] = rng.bit_generator.random_raw(n_raw)
+                    bits[b] = noise_bits(rng, size)
         outside = kernels.first_order_batch(
             out,
             samples,
@@ -249,7 +246,7 @@ class EchoSimulator:
             pose.reshape(B, 4),
             *self._capture_constants,
             self._background_flat,
-            raw.view(np.uint16),
+            bits,
             noisy,
             _normal_table(),
             self.rig.noise_lsb,
