@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from _compare import same
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
@@ -26,16 +27,6 @@ def _rollout(env, seed, actions):
     out = [env.reset(seed=seed)]
     out += [env.step(a) for a in actions]
     return out
-
-
-def _same(a, b):
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, (tuple, list)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
-    if isinstance(a, np.ndarray) and a.dtype == object:
-        return a.shape == b.shape and all(_same(x, y) for x, y in zip(a, b, strict=True))
-    return bool(np.array_equal(np.asarray(a), np.asarray(b)))
 
 
 def _obs_equal(key, a, b):
@@ -114,8 +105,8 @@ def test_seeded_runs_are_identical_and_seeds_differ():
     env = BatchedSonarMappingEnv(N, max_episode_steps=MAX_EPISODE_STEPS)
     actions = _actions(env.action_space, np.random.default_rng(0), 25)
     first = _rollout(env, 7, actions)
-    assert _same(first, _rollout(env, 7, actions))
-    assert not _same(first, _rollout(env, 8, actions))
+    assert same(first, _rollout(env, 7, actions))
+    assert not same(first, _rollout(env, 8, actions))
     # Sub-env i is seeded seed + i, as SyncVectorEnv seeds it: sub-envs differ.
     obs = first[0][0]["occupancy"]
     assert not np.array_equal(obs[0], obs[1])

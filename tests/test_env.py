@@ -8,6 +8,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from _compare import same
 
 import sonar_env  # noqa: F401  (registers)
 from sonar_env import Pose, Scene
@@ -50,24 +51,16 @@ def _rollout(seed, steps=50, **kwargs):
     return out
 
 
-def _same(a, b):
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, (tuple, list)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
-    return bool(np.array_equal(np.asarray(a), np.asarray(b)))
-
-
 def test_seeded_rollout_is_identical_bit_for_bit():
-    assert _same(_rollout(123), _rollout(123))
-    assert not _same(_rollout(123, 5), _rollout(124, 5))
+    assert same(_rollout(123), _rollout(123))
+    assert not same(_rollout(123, 5), _rollout(124, 5))
 
 
 def test_pose_noise_is_seeded_too():
     from sonar_env.robot import MotionConfig
 
     motion = MotionConfig(pose_noise_xy=0.005, pose_noise_heading=0.01)
-    assert _same(_rollout(5, 20, motion=motion), _rollout(5, 20, motion=motion))
+    assert same(_rollout(5, 20, motion=motion), _rollout(5, 20, motion=motion))
 
 
 def test_registration_is_idempotent_and_has_spec():
@@ -83,7 +76,7 @@ def test_env_pickles_and_keeps_working():
     clone = pickle.loads(pickle.dumps(env))
     a = env.step(Action.ORBIT_LEFT)
     b = clone.step(Action.ORBIT_LEFT)
-    assert _same(a[0], b[0]) and a[1] == b[1]
+    assert same(a[0], b[0]) and a[1] == b[1]
 
 
 def test_sync_and_async_vector_envs_agree():
@@ -96,7 +89,7 @@ def test_sync_and_async_vector_envs_agree():
             trace.append(v.step(np.array(a))[:3])
         v.close()
         outs.append(trace)
-    assert _same(outs[0], outs[1])
+    assert same(outs[0], outs[1])
 
 
 @pytest.mark.parametrize("mode", ["rgb_array"])
