@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -131,9 +130,7 @@ class OccupancyMap:
         self.config = config or FusionConfig()
         self.obstacle_radius = obstacle_radius
         self._centers = world.centers.reshape(-1, 2)
-        ny, nx = world.shape
-        self._grids: tuple[float | int, ...] = (*world.origin, world.resolution, nx, ny)
-        self._grids += (*roi.center, roi.pitch, roi.rows, roi.cols)
+        self._grids = _grid_scalars(world, roi)
         self.log_odds = np.zeros(world.shape)
         self.views = np.zeros(world.shape, dtype=np.int32)
         self.hits = np.zeros(world.shape, dtype=np.int32)
@@ -152,7 +149,7 @@ class OccupancyMap:
         Returns:
             Flat world-cell indices, the ROI cell over each, and each one's bar-frame centre.
         """
-        return _footprint(*self._frame(pose))
+        return _footprint(*_pose_scalars(pose), self._grids)
 
     def fuse(self, pose: Pose, detected: NDArray[np.bool_]) -> NDArray[np.int64]:
         """Fuse one reading.
@@ -191,24 +188,16 @@ class OccupancyMap:
         Returns:
             Flat indices of the updated world cells, as :meth:`fuse` returns them.
         """
-        cfg = self.config
         return _fuse(
             self.log_odds.reshape(-1),
             self.views.reshape(-1),
             self.hits.reshape(-1),
             0,
-            *self._frame(pose),
+            *_pose_scalars(pose),
+            self._grids,
             np.ascontiguousarray(detections, dtype=np.float64).reshape(-1, 2),
-            self.obstacle_radius,
-            cfg.shadow_margin,
-            cfg.hit,
-            cfg.miss,
-            cfg.clamp,
+            _model_scalars(self.config, self.obstacle_radius),
         )
-
-    def _frame(self, pose: Pose) -> tuple[Any, ...]:
-        """The scalars the kernels take: the pose, then the world grid and the ROI grid."""
-        return (pose.x, pose.y, math.cos(pose.heading), math.sin(pose.heading), *self._grids)
 
     def cells_of(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
         """Flat indices of the distinct world cells holding ``points`` (outside ones dropped)."""
@@ -378,7 +367,7 @@ def fuse_batch(
         raise ValueError(f"rows must be {n} map indices in [0, {log_odds.shape[0]}), got {rows}")
     if any(np.ndim(d) != 2 or np.shape(d)[1] != 2 for d in detections if len(d)):
         raise ValueError("each reading's detections must be bar-frame points of shape (k, 2)")
-    pose = np.array([(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in poses])
+    pose = np.array([_pose_scalars(p) for p in poses])
     counts = np.array([len(d) for d in detections], dtype=np.int64)
     offsets = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(counts, out=offsets[1:])
@@ -395,21 +384,8 @@ def fuse_batch(
         np.ascontiguousarray(pose).reshape(-1, 4),
         np.ascontiguousarray(points),
         offsets,
-        world.origin[0],
-        world.origin[1],
-        world.resolution,
-        nx,
-        ny,
-        roi.center[0],
-        roi.center[1],
-        roi.pitch,
-        roi.rows,
-        roi.cols,
-        obstacle_radius,
-        config.shadow_margin,
-        config.hit,
-        config.miss,
-        config.clamp,
+        _grid_scalars(world, roi),
+        _model_scalars(config, obstacle_radius),
     )
 
 
@@ -466,6 +442,28 @@ def score_batch(
     return resolved, fps
 
 
+#: What the map kernels take of the world grid and the ROI grid: x0, y0, resolution, nx,
+#: ny, then the ROI's centre x, y, pitch, rows and cols.
+_Grids = tuple[float, float, float, int, int, float, float, float, int, int]
+
+
+def _grid_scalars(world: WorldGrid, roi: RoiGrid) -> _Grids:
+    """The world and ROI grids as the map kernels take them (see ``_Grids``)."""
+    ny, nx = world.shape
+    x0, y0 = (float(v) for v in world.origin)
+    cx, cy = roi.center
+    return (x0, y0, float(world.resolution), nx, ny, cx, cy, roi.pitch, roi.rows, roi.cols)
+
+
+def _pose_scalars(pose: Pose) -> tuple[float, float, float, float]:
+    return pose.x, pose.y, math.cos(pose.heading), math.sin(pose.heading)
+
+
+def _model_scalars(config: FusionConfig, obstacle_radius: float) -> tuple[float, ...]:
+    """The inverse sensor model as :func:`_fuse` takes it."""
+    return (float(obstacle_radius), config.shadow_margin, config.hit, config.miss, config.clamp)
+
+
 # ---------------------------------------------------------------------- kernels
 # One reading touches a few hundred cells: in numpy that is ~60 calls of a few microseconds
 # each, as JIT-compiled loops one call. ``cache=True`` keeps the machine code beside the
@@ -474,21 +472,9 @@ def score_batch(
 
 @jit
 def _footprint(
-    px: float,
-    py: float,
-    c: float,
-    s: float,
-    x0: float,
-    y0: float,
-    res: float,
-    nx: int,
-    ny: int,
-    cx: float,
-    cy: float,
-    pitch: float,
-    rows: int,
-    cols: int,
+    px: float, py: float, c: float, s: float, grid: _Grids
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:  # pragma: no cover
+    x0, y0, res, nx, ny, cx, cy, pitch, rows, cols = grid
     # Only the world cells under the ROI's bounding box can be in it.
     hx, hy = rows * pitch / 2.0, cols * pitch / 2.0
     xmin, xmax, ymin, ymax = np.inf, -np.inf, np.inf, -np.inf
@@ -564,25 +550,17 @@ def _fuse(
     py: float,
     c: float,
     s: float,
-    x0: float,
-    y0: float,
-    res: float,
-    nx: int,
-    ny: int,
-    cx: float,
-    cy: float,
-    pitch: float,
-    rows: int,
-    cols: int,
+    grid: _Grids,
     detections: NDArray[np.float64],
-    obstacle_radius: float,
-    margin: float,
-    hit: float,
-    miss: float,
-    clamp: float,
+    model: tuple[float, ...],
 ) -> NDArray[np.int64]:  # pragma: no cover
-    """One reading into the flat maps, whose cells start at ``offset`` (a batch of maps)."""
-    cells, _, bar = _footprint(px, py, c, s, x0, y0, res, nx, ny, cx, cy, pitch, rows, cols)
+    """One reading into the flat maps, whose cells start at ``offset`` (a batch of maps).
+
+    ``model`` is the inverse sensor model: obstacle radius, shadow margin, hit, miss, clamp.
+    """
+    x0, y0, res, nx, ny, _, _, pitch, _, _ = grid
+    obstacle_radius, margin, hit, miss, clamp = model
+    cells, _, bar = _footprint(px, py, c, s, grid)
     m = detections.shape[0]
     held = np.empty(m, np.int64)
     n_held = 0
@@ -656,49 +634,13 @@ def _fuse_batch(
     pose: NDArray[np.float64],
     points: NDArray[np.float64],
     offsets: NDArray[np.int64],
-    x0: float,
-    y0: float,
-    res: float,
-    nx: int,
-    ny: int,
-    cx: float,
-    cy: float,
-    pitch: float,
-    rows: int,
-    cols: int,
-    obstacle_radius: float,
-    margin: float,
-    hit: float,
-    miss: float,
-    clamp: float,
+    grid: _Grids,
+    model: tuple[float, ...],
 ) -> None:  # pragma: no cover
     for b in range(pose.shape[0]):
-        _fuse(
-            log_odds,
-            views,
-            hits,
-            offsets_cells[b],
-            pose[b, 0],
-            pose[b, 1],
-            pose[b, 2],
-            pose[b, 3],
-            x0,
-            y0,
-            res,
-            nx,
-            ny,
-            cx,
-            cy,
-            pitch,
-            rows,
-            cols,
-            points[offsets[b] : offsets[b + 1]],
-            obstacle_radius,
-            margin,
-            hit,
-            miss,
-            clamp,
-        )
+        p = pose[b]
+        cloud = points[offsets[b] : offsets[b + 1]]
+        _fuse(log_odds, views, hits, offsets_cells[b], p[0], p[1], p[2], p[3], grid, cloud, model)
 
 
 @jit
