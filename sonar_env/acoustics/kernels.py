@@ -248,26 +248,43 @@ def digitize(
     return outside
 
 
+#: The rig and the air as :func:`first_order_capture` takes them: transducer x and y
+#: (n,), ka, wavelength, channel amplitudes (n, n), attenuation, speed of sound, the pulse
+#: table, the oversampled rate and the oversampling.
+RigConstants = tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    float,
+    float,
+    NDArray[np.float64],
+    float,
+    float,
+    NDArray[np.float64],
+    float,
+    int,
+]
+
+
 @jit
 def first_order_capture(
     out: NDArray[np.float64],
     cx: NDArray[np.float64],
     cy: NDArray[np.float64],
     radii: NDArray[np.float64],
-    px: NDArray[np.float64],
-    py: NDArray[np.float64],
-    ka: float,
-    wavelength: float,
-    channel_amp: NDArray[np.float64],
-    attenuation: float,
-    c: float,
-    table: NDArray[np.float64],
-    rate: float,
-    oversample: int,
+    rig: RigConstants,
 ) -> None:  # pragma: no cover (compiled)
-    """The pole echoes of a wall-free scene added into ``out`` (n * n, n_samples): one call."""
+    """The pole echoes of a wall-free scene added into ``out`` (n * n, n_samples): one call.
+
+    Args:
+        out: Channels of samples, added to.
+        cx: Pole centres along the bar's x.
+        cy: Pole centres along the bar's y.
+        radii: Pole radii.
+        rig: The rig and the air (see ``RigConstants``).
+    """
     if cx.size == 0:
         return
+    px, py, ka, wavelength, channel_amp, attenuation, c, table, rate, oversample = rig
     dist, ux, uy, directivity, transmission = legs(cx, cy, radii, px, py, ka, wavelength)
     amp, delay = cylinder_paths(
         dist, ux, uy, directivity * transmission, radii, channel_amp, attenuation, c
@@ -316,16 +333,7 @@ def first_order_batch(
     wy: NDArray[np.float64],
     radii: NDArray[np.float64],
     pose: NDArray[np.float64],
-    px: NDArray[np.float64],
-    py: NDArray[np.float64],
-    ka: float,
-    wavelength: float,
-    channel_amp: NDArray[np.float64],
-    attenuation: float,
-    c: float,
-    table: NDArray[np.float64],
-    rate: float,
-    oversample: int,
+    rig: RigConstants,
     background: NDArray[np.float64],
     noise_bits: NDArray[np.uint16],
     noisy: NDArray[np.bool_],
@@ -346,16 +354,7 @@ def first_order_batch(
         wy: Pole centres, world y.
         radii: Pole radii.
         pose: Per capture (x, y, cos heading, sin heading) of the bar.
-        px: Transducer positions along the bar's x.
-        py: Transducer positions along the bar's y.
-        ka: Wavenumber times aperture radius.
-        wavelength: Acoustic wavelength, metres.
-        channel_amp: Source counts times channel gain (n, n).
-        attenuation: Amplitude absorption, 1/m.
-        c: Speed of sound, m/s.
-        table: The two-way pulse at each sub-sample phase.
-        rate: The sample rate times ``oversample``, Hz.
-        oversample: Sub-sample phases of ``table``.
+        rig: The rig and the air (see ``RigConstants``).
         background: The rig's crosstalk, flat.
         noise_bits: Per capture, one uniform 16-bit draw per sample of the whole capture
             (B, n * n * n_samples); a row is ignored where ``noisy`` is False.
@@ -369,7 +368,7 @@ def first_order_batch(
     Returns:
         How many of ``samples`` lie outside a capture (0 when all is well).
     """
-    n = px.size
+    n = rig[0].size
     echoes = np.empty((n * n, n_samples))
     flat = echoes.reshape(-1)
     no_bits = noise_bits[:0, 0]
@@ -381,22 +380,7 @@ def first_order_batch(
         # EchoSimulator._to_bar, the same operations.
         dx = wx[k0:k1] - x
         dy = wy[k0:k1] - y
-        first_order_capture(
-            echoes,
-            dx * cb + dy * sb,
-            dy * cb - dx * sb,
-            radii[k0:k1],
-            px,
-            py,
-            ka,
-            wavelength,
-            channel_amp,
-            attenuation,
-            c,
-            table,
-            rate,
-            oversample,
-        )
+        first_order_capture(echoes, dx * cb + dy * sb, dy * cb - dx * sb, radii[k0:k1], rig)
         bits = noise_bits[b] if noisy[b] else no_bits
         outside += digitize(out[b], flat, samples, background, bits, normal, sigma, lo, hi)
     return outside

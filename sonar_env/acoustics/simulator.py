@@ -116,8 +116,8 @@ class EchoSimulator:
         self._eye = np.eye(self.n, dtype=bool)
         self.background = self._crosstalk()
         self._background_flat = self.background.reshape(-1)
-        # The rig and air as the capture kernels take them, after the poles' arguments.
-        self._capture_constants = (
+        # The rig and air as the capture kernels take them.
+        self._capture_constants: kernels.RigConstants = (
             self._px,
             self._py,
             self.ka,
@@ -244,7 +244,7 @@ class EchoSimulator:
             wy,
             radii,
             pose.reshape(B, 4),
-            *self._capture_constants,
+            self._capture_constants,
             self._background_flat,
             bits,
             noisy,
@@ -313,7 +313,7 @@ class EchoSimulator:
             cx,
             cy,
             radii,
-            *self._capture_constants,
+            self._capture_constants,
         )
         return out
 
