@@ -1,7 +1,8 @@
 """Batch-OMP core shared by OMP and OLS (Rubinstein, Zibulevsky & Elad 2008).
 
 Columns are normalised once and G = Hn^H Hn precomputed. Per signal there is one
-correlation alpha0 = Hn^H g; each iteration then works on rows of G. With G_SS = L L^H,
+correlation alpha0 = Hn^H g (by column blocks that skip H's zero rows: recon._blocks); each
+iteration then works on rows of G. With G_SS = L L^H,
 we keep W = L^-1 G[S, :] (one new row per admitted atom: the Cholesky update; W[:, S] is
 L^H itself). The new atom k has w = W[:, k], d^2 = 1 - ||w||^2 and z_t = alpha_k / d,
 where alpha = Hn^H r = alpha0 - W^H z. The squared residual norm is ||g||^2 - ||z||^2, so
@@ -19,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import get_lapack_funcs
 
+from recon._blocks import ColumnBlocks
 from recon._matrix import unwrap
 from recon._validate import check_max_atoms, check_novelty
 from recon.grid import RoiGrid
@@ -67,6 +69,8 @@ class GramModel:
                 "greedy solvers cannot tell those cells apart; merge or drop one of each pair"
             )
         self.G = G
+        # alpha0 = Hn^H g, reading only the rows each block of columns is non-zero on.
+        self.correlate = ColumnBlocks(self.Hc)
 
 
 def gram_model(cache: dict[str, Any], H: NDArray) -> GramModel:
@@ -177,7 +181,7 @@ class GreedySolver:
             raise ValueError(
                 f"g holds NaN or inf in batch columns {bad}; every sample must be finite"
             )
-        coef, supports, hists = self._solve_batch(a.T @ self.model.Hc.T, gg_b)
+        coef, supports, hists = self._solve_batch(self.model.correlate.batch(a.T), gg_b)
         return make_reconstruction(coef, False, self.grid, hists, supports)
 
     def _solve_signal(self, a: NDArray) -> Reconstruction:
@@ -188,7 +192,7 @@ class GreedySolver:
                 "g holds NaN or inf (or values whose squares overflow); every sample of "
                 "the measurement must be finite"
             )
-        coef, support, hist = self._solve_one(self.model.Hc @ a, gg)
+        coef, support, hist = self._solve_one(self.model.correlate(a), gg)
         # What make_reconstruction builds for a batch of one, without the (n, 1) detour.
         image = np.abs(coef)
         if self.grid is not None:
