@@ -250,3 +250,45 @@ def test_gaussian_noise_statistics():
     a = gaussian_noise(np.random.default_rng(5), (4, 4, 1024), 1.0)
     b = gaussian_noise(np.random.default_rng(5), (4, 4, 1024), 1.0)
     assert np.array_equal(a, b)
+
+
+def test_gaussian_noise_is_gaussian_to_the_tails():
+    from scipy.special import ndtr
+
+    from sonar_env.acoustics import gaussian_noise
+
+    n = gaussian_noise(np.random.default_rng(1), (4_000_000,), 1.0).astype(np.float64)
+    for z, step in ((1.0, 1 / 4096), (2.0, 1 / 4096), (3.0, 1 / 4096), (4.0, 2.0**-24)):
+        expected = 2 * ndtr(-z)
+        # The table's CDF moves in steps of one bin (1/4096 in the centre, 2^-24 in the
+        # refined outer bins): up to half a step off per side, plus 5 binomial errors.
+        se = (expected * (1 - expected) / n.size) ** 0.5
+        assert abs(float((np.abs(n) > z).mean()) - expected) < step + 5 * se
+    # The extreme bins are refined by a second draw: values beyond 4.3 sigma, where a
+    # single 65,536-bin table would have stopped, still occur.
+    assert float(np.abs(n).max()) > 4.5
+
+
+def test_a_capture_takes_one_draw_of_its_generator():
+    from sonar_env.acoustics.simulator import noise_key
+
+    sim = EchoSimulator()
+    scene = Scene([(0.55, 0.02), (0.62, -0.03)])
+    rng = np.random.default_rng(7)
+    shadow = np.random.default_rng(7)
+    gated = np.arange(300, 700, dtype=np.int64)
+    sim.acquire(scene, Pose(), rng)
+    noise_key(shadow)
+    assert rng.bit_generator.state == shadow.bit_generator.state
+    sim.acquire_batch([scene], [Pose()], [rng], gated)
+    noise_key(shadow)
+    assert rng.bit_generator.state == shadow.bit_generator.state
+
+
+def test_noise_at_a_sample_does_not_depend_on_the_samples_produced():
+    sim = EchoSimulator()
+    scene = Scene([(0.55, 0.02)])
+    full = sim.acquire(scene, Pose(), np.random.default_rng(3)).reshape(-1)
+    some = np.array([5, 17, 4000, 4001, 9000, 16383], dtype=np.int64)
+    part = sim.acquire_batch([scene], [Pose()], [np.random.default_rng(3)], some)[0]
+    assert np.array_equal(part, full[some])

@@ -197,13 +197,81 @@ def synthesize(
             out[ch, n0 + tap] += a * row[tap]
 
 
+#: SplitMix64's increment (2^64 / golden ratio) and its output mix (Stafford's variant 13).
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+
+
+@jit
+def noise_word(key: np.uint64, group: int) -> np.uint64:  # pragma: no cover (compiled)
+    """The uniform draws of flat samples ``4 * group .. 4 * group + 3``: 16 bits each.
+
+    Output ``group`` of SplitMix64 seeded with ``key``: a counter-based generator, so any
+    output is one mix of ``key + (group + 1) * golden`` with no sequence to run through,
+    and a capture's noise at a sample is the same whichever other samples are produced.
+    """
+    # All-uint64 arithmetic: numba turns uint64 mixed with a signed int into float64.
+    z = key + (np.uint64(group) + np.uint64(1)) * _GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _MIX1
+    z = (z ^ (z >> np.uint64(27))) * _MIX2
+    return z ^ (z >> np.uint64(31))
+
+
+#: Salt of the second draw that refines an extreme bin of the normal table.
+_TAIL_SALT = np.uint64(0xD1B54A32D192ED03)
+#: Bins of each level of the normal table (the top 12 of a sample's 16 bits).
+NORMAL_BINS = 4096
+
+
+@jit
+def _bin(word: np.uint64, k: int) -> int:  # pragma: no cover (compiled)
+    """Sample ``k``'s bin (top 12 of its 16 bits) from its group's word."""
+    return int((word >> np.uint64(16 * (k & 3) + 4)) & np.uint64(NORMAL_BINS - 1))
+
+
+@jit
+def unit_noise(
+    normal: NDArray[np.float32], word: np.uint64, key: np.uint64, k: int
+) -> np.float32:  # pragma: no cover
+    """The N(0, 1) noise value (float32) of flat sample ``k`` in the stream keyed by ``key``.
+
+    ``word`` is ``noise_word(key, k >> 2)`` (callers reuse it for the group's four
+    samples). A two-level inverse-CDF lookup in ``normal`` (2, 4096): 12 of the sample's
+    16 bits pick one of 4096 equal-probability bins; the two outermost bins (probability
+    1/2048 in all) are split again into 4096 by a second, salted draw, so the tails run to
+    5.5 sigma and both levels (32 KB) stay in L1 cache. Row 0 holds the bin centres'
+    quantiles, row 1 those of the lowest bin's sub-bins; the highest bin is its mirror.
+    """
+    i = _bin(word, k)
+    if 0 < i < NORMAL_BINS - 1:
+        return normal[0, i]
+    tail = normal[1, _bin(noise_word(key ^ _TAIL_SALT, k >> 2), k)]
+    return tail if i == 0 else -tail
+
+
+@jit
+def unit_noise_array(
+    normal: NDArray[np.float32], key: np.uint64, size: int
+) -> NDArray[np.float32]:  # pragma: no cover
+    """:func:`unit_noise` of flat samples ``0 .. size - 1``."""
+    out = np.empty(size, np.float32)
+    word = np.uint64(0)
+    for k in range(size):
+        if k & 3 == 0:
+            word = noise_word(key, k >> 2)
+        out[k] = unit_noise(normal, word, key, k)
+    return out
+
+
 @jit
 def digitize(
     out: NDArray[np.float64],
     echoes: NDArray[np.float64],
     samples: NDArray[np.int64],
     background: NDArray[np.float64],
-    noise_bits: NDArray[np.uint16],
+    noisy: bool,
+    key: np.uint64,
     normal: NDArray[np.float32],
     sigma: float,
     lo: float,
@@ -212,8 +280,9 @@ def digitize(
     """The rig and the ADC: ``out[i]`` is flat sample ``samples[i]`` of the capture.
 
     Background, noise, rounding to whole counts (half to even) and clipping to the ADC's
-    range; the noise is float32, as :func:`~sonar_env.acoustics.simulator.gaussian_noise`
-    makes it from the same bits.
+    range; the noise is float32, ``unit_noise(...) * sigma`` at flat sample
+    ``k``, as :func:`~sonar_env.acoustics.simulator.gaussian_noise` makes it, and is
+    computed for the kept samples only.
 
     Args:
         out: Output, (len(samples),); may be ``echoes`` itself when ``samples`` is every
@@ -222,9 +291,9 @@ def digitize(
         samples: Flat indices into the capture; one outside ``[0, echoes.size)`` gets NaN
             and is counted.
         background: The rig's crosstalk, flat, as ``echoes``.
-        noise_bits: One uniform 16-bit draw per sample of the whole capture
-            (:func:`~sonar_env.acoustics.simulator.noise_bits`), or empty: noise-free.
-        normal: The inverse-CDF table the bits index (65,536 float32 values).
+        noisy: Whether to add noise.
+        key: The capture's noise key (:func:`~sonar_env.acoustics.simulator.noise_key`).
+        normal: The two-level inverse-CDF table (see :func:`unit_noise`).
         sigma: Noise standard deviation, ADC counts.
         lo: Lowest ADC count.
         hi: Highest ADC count.
@@ -232,9 +301,9 @@ def digitize(
     Returns:
         How many of ``samples`` lie outside the capture (0 when all is well).
     """
-    noisy = noise_bits.size > 0
     s32 = np.float32(sigma)
     outside = 0
+    group, word = -1, np.uint64(0)
     for i in range(samples.size):
         k = samples[i]
         if not 0 <= k < echoes.size:
@@ -243,7 +312,10 @@ def digitize(
             continue
         v = echoes[k] + background[k]
         if noisy:
-            v += np.float64(normal[noise_bits[k]] * s32)
+            if k >> 2 != group:  # gated samples come in runs: one word per four of them
+                group = k >> 2
+                word = noise_word(key, group)
+            v += np.float64(unit_noise(normal, word, key, k) * s32)
         out[i] = min(max(np.rint(v), lo), hi)
     return outside
 
@@ -335,8 +407,8 @@ def first_order_batch(
     pose: NDArray[np.float64],
     rig: RigConstants,
     background: NDArray[np.float64],
-    noise_bits: NDArray[np.uint16],
     noisy: NDArray[np.bool_],
+    keys: NDArray[np.uint64],
     normal: NDArray[np.float32],
     sigma: float,
     lo: float,
@@ -356,9 +428,8 @@ def first_order_batch(
         pose: Per capture (x, y, cos heading, sin heading) of the bar.
         rig: The rig and the air (see ``RigConstants``).
         background: The rig's crosstalk, flat.
-        noise_bits: Per capture, one uniform 16-bit draw per sample of the whole capture
-            (B, n * n * n_samples); a row is ignored where ``noisy`` is False.
         noisy: Per capture, whether it has noise.
+        keys: Per capture, its noise key (read where ``noisy``).
         normal: The inverse-CDF noise table.
         sigma: Noise standard deviation, ADC counts.
         lo: Lowest ADC count.
@@ -371,7 +442,6 @@ def first_order_batch(
     n = rig[0].size
     echoes = np.empty((n * n, n_samples))
     flat = echoes.reshape(-1)
-    no_bits = noise_bits[:0, 0]
     outside = 0
     for b in range(out.shape[0]):
         echoes[:] = 0.0
@@ -381,6 +451,7 @@ def first_order_batch(
         dx = wx[k0:k1] - x
         dy = wy[k0:k1] - y
         first_order_capture(echoes, dx * cb + dy * sb, dy * cb - dx * sb, radii[k0:k1], rig)
-        bits = noise_bits[b] if noisy[b] else no_bits
-        outside += digitize(out[b], flat, samples, background, bits, normal, sigma, lo, hi)
+        outside += digitize(
+            out[b], flat, samples, background, noisy[b], keys[b], normal, sigma, lo, hi
+        )
     return outside

@@ -48,8 +48,6 @@ from sonar_env.scene import Scene
 #: A path is labelled shadowed when its two-way amplitude is below -10 dB (0.32) of the
 #: unshadowed echo: a pole 2.5-5 cm in front on the same axis takes it to -8..-13 dB per leg.
 SHADOW_THRESHOLD_DB = -10.0
-#: The noise bits of a noise-free capture.
-_NO_NOISE = np.zeros(0, dtype=np.uint16)
 
 
 @dataclass(frozen=True)
@@ -216,26 +214,17 @@ class EchoSimulator:
         arrays = [self._scene_arrays(sc) for sc in scenes]
         pose = np.array([(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in poses])
         noisy = np.array([r is not None and self.rig.noise_lsb > 0 for r in rngs])
+        keys = np.array([noise_key(r) if r is not None else 0 for r in rngs], dtype=np.uint64)
         if B == 1:
             # One capture (a sensor's gated reading, every env step): no concatenation.
             (wx, wy), radii = arrays[0]
             offsets = np.array([0, len(radii)], dtype=np.int64)
-            rng = rngs[0]
-            bits = (
-                noise_bits(rng, size)[None]
-                if rng is not None and noisy[0]
-                else np.empty((1, size), dtype=np.uint16)  # unread
-            )
         else:
             offsets = np.zeros(B + 1, dtype=np.int64)
             np.cumsum([len(r) for _, r in arrays], out=offsets[1:])
             wx = np.concatenate([xy[0] for xy, _ in arrays])
             wy = np.concatenate([xy[1] for xy, _ in arrays])
             radii = np.concatenate([r for _, r in arrays])
-            bits = np.empty((B, size), dtype=np.uint16)  # rows of noise-free ones unread
-            for b, rng in enumerate(rngs):
-                if rng is not None and noisy[b]:
-                    bits[b] = noise_bits(rng, size)
         outside = kernels.first_order_batch(
             out,
             samples,
@@ -246,8 +235,8 @@ class EchoSimulator:
             pose.reshape(B, 4),
             self._capture_constants,
             self._background_flat,
-            bits,
             noisy,
+            keys,
             _normal_table(),
             self.rig.noise_lsb,
             self._lo,
@@ -326,19 +315,18 @@ class EchoSimulator:
     ) -> None:
         """``out[i]``: sample ``samples[i]`` of the flat ``echoes`` through the rig and ADC.
 
-        The noise bits are drawn for the whole capture, as :func:`gaussian_noise` draws
-        them, so a generator ends in the same state whichever samples are kept.
+        The capture's noise key is drawn whichever samples are kept (one draw of ``rng``),
+        so the kept samples' noise and the generator's next state are those of a whole capture.
         """
         size = echoes.size
-        bits = _NO_NOISE
-        if rng is not None and self.rig.noise_lsb > 0:
-            bits = noise_bits(rng, size)
+        noisy = rng is not None and self.rig.noise_lsb > 0
         outside = kernels.digitize(
             out,
             echoes,
             samples,
             self._background_flat,
-            bits,
+            noisy,
+            np.uint64(noise_key(rng) if rng is not None else 0),
             _normal_table(),
             self.rig.noise_lsb,
             self._lo,
@@ -547,39 +535,52 @@ class EchoSimulator:
 
 @lru_cache(maxsize=1)
 def _normal_table() -> NDArray[np.float32]:
-    # Inverse CDF at the centres of 65536 equal-probability bins: N(0, 1) to 4.3 sigma.
-    table = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
+    """The two-level inverse-CDF table of :func:`~sonar_env.acoustics.kernels.unit_noise`.
+
+    Row 0: N(0, 1) quantiles at the centres of 4096 equal-probability bins. Row 1: those
+    of the lowest bin split into 4096 (probabilities (j + 0.5) / 2^24), down to -5.5 sigma.
+    After the ADC rounds noise of 3 LSB rms, the counts' distribution is within 1e-4 (total
+    variation) of exact Gaussian noise's, tails included.
+    """
+    bins = kernels.NORMAL_BINS
+    centre = (np.arange(bins) + 0.5) / bins
+    table = ndtri(np.stack([centre, centre / bins])).astype(np.float32)
     table.setflags(write=False)
     return table
 
 
-def noise_bits(rng: np.random.Generator, size: int) -> NDArray[np.uint16]:
-    """``size`` uniform 16-bit draws of ``rng``: the indices of the noise table.
+def noise_key(rng: np.random.Generator) -> int:
+    """One raw 64-bit draw of ``rng``: the key of a capture's noise stream.
 
-    Four to a raw 64-bit output of the bit generator; every noise sample of the simulator
-    comes from here, so a capture's noise advances ``rng`` by ``ceil(size / 4)`` outputs.
+    The simulator's noise is counter-based: the 16-bit uniform at flat sample ``k`` of a
+    capture is :func:`~sonar_env.acoustics.kernels.noise_index` of this key, computed for
+    the samples a capture produces and no others. Every capture given a generator takes
+    one key (whether the rig is noisy or not), so ``rng`` advances by one output per
+    capture whichever samples are kept.
     """
-    return rng.bit_generator.random_raw(-(-size // 4)).view(np.uint16)[:size]
+    return int(rng.bit_generator.random_raw())
 
 
 def gaussian_noise(
     rng: np.random.Generator, shape: tuple[int, ...], sigma: float
 ) -> NDArray[np.float32]:
-    """Gaussian noise from 16-bit uniform draws of ``rng`` through an inverse-CDF table.
+    """Gaussian noise as the simulator makes it: counter-based uniforms, inverse-CDF table.
 
-    Seven times faster than ``rng.standard_normal`` at 16k values (the simulator's main
-    cost otherwise). The table's truncation at 4.3 sigma and its 2^-16 probability steps are
-    invisible once the ADC rounds the noise to whole LSBs.
+    One key is drawn from ``rng`` (:func:`noise_key`); the value at flat index ``k`` is
+    :func:`~sonar_env.acoustics.kernels.unit_noise` of it, a lookup in a two-level
+    inverse-CDF table (4096 bins, the extreme two split again: Gaussian to 5.5 sigma).
 
     Args:
-        rng: The source of every random bit.
+        rng: The source of the key.
         shape: Output shape.
         sigma: Standard deviation.
 
     Returns:
         float32 noise of the given shape.
     """
-    noise = np.take(_normal_table(), noise_bits(rng, math.prod(shape))).reshape(shape)
+    noise = kernels.unit_noise_array(
+        _normal_table(), np.uint64(noise_key(rng)), math.prod(shape)
+    ).reshape(shape)
     noise *= np.float32(sigma)
     return noise
 
