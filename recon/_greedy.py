@@ -229,7 +229,14 @@ class GreedySolver:
                 # chosen atom could win again only with r ~ 0, which the d2 test stops.
                 score = np.abs(alpha)
             k = int(score.argmax())
-            if t:
+            if t == 1:
+                # w = Linv G[S, k] has one entry: a scalar, not a slice and a vdot.
+                w1 = W[0, k]
+                d2 = 1.0 - float(w1.real * w1.real + w1.imag * w1.imag)
+                if d2 <= DEPENDENT_ATOM:
+                    break
+                d = d2**0.5
+            elif t:
                 w = W[:t, k]  # Linv G[S, k]
                 d2 = 1.0 - float(np.vdot(w, w).real)
                 if d2 <= DEPENDENT_ATOM:
@@ -245,7 +252,10 @@ class GreedySolver:
             if t:
                 wt = W[t]
                 # wt = (G[k] - w^H W[:t]) / d, written straight into W's row t.
-                np.matmul(w.conj(), W[:t], out=wt)
+                if t == 1:
+                    np.multiply(W[0], w1.conjugate(), out=wt)
+                else:
+                    np.matmul(w.conj(), W[:t], out=wt)
                 np.subtract(G[k], wt, out=wt)
                 if real is None:
                     np.divide(wt, d, out=wt)
@@ -283,6 +293,16 @@ class GreedySolver:
             return coef, np.array(S, np.int64), np.asarray(hist)
         if not t:
             return coef, np.zeros(0, np.int64), np.asarray(hist)
+        if t == 2:
+            # Back substitution of the 2 x 2 L^H in the solver's precision (scalars, as the
+            # batch does it), not a LAPACK call: two atoms is the sensor's commonest case.
+            k0, k1 = S
+            g1 = z[1] / W[1, k1]
+            g0 = (z[0] - W[0, k1] * g1) / W[0, k0]
+            norms = self.model.norms
+            coef[k0] = g0 / norms[k0]
+            coef[k1] = g1 / norms[k1]
+            return coef, np.array(sorted(S), np.int64), np.asarray(hist)
         idx = np.array(S, np.int64)
         # L^H gamma = z with L^H = W[:t, S] upper triangular: LAPACK trtrs, no overhead.
         gamma, info = _trtrs(W.dtype)(W[:t, idx], z[:t], lower=0)

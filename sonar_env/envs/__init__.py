@@ -17,7 +17,8 @@ def register_envs() -> None:
     gym.register(
         id=ENV_ID,
         entry_point="sonar_env.envs.sonar_mapping:SonarMappingEnv",
-        vector_entry_point="sonar_env.envs.batched:BatchedSonarMappingEnv",
+        # workers=1 (default): the in-process batched env; workers=W: W processes of it.
+        vector_entry_point="sonar_env.envs.sharded:make_batched",
         max_episode_steps=MAX_EPISODE_STEPS,
     )
 

@@ -49,9 +49,14 @@ def single_steps_per_s(seconds: float, seed: int = 0) -> float:
     return rate
 
 
-def vector_steps_per_s(mode: str, n_envs: int, seconds: float, seed: int = 0) -> float:
-    """Env steps per second (summed over sub-envs) of ``gym.make_vec``; vector envs autoreset."""
-    vec = gym.make_vec(ENV_ID, num_envs=n_envs, vectorization_mode=mode)
+def vector_steps_per_s(
+    mode: str, n_envs: int, seconds: float, seed: int = 0, **kwargs: Any
+) -> float:
+    """Env steps per second (summed over sub-envs) of ``gym.make_vec``; vector envs autoreset.
+
+    ``kwargs`` go to the env (``workers=W`` for the sharded batched env).
+    """
+    vec = gym.make_vec(ENV_ID, num_envs=n_envs, vectorization_mode=mode, **kwargs)
     vec.reset(seed=seed)
     vec.action_space.seed(seed)
     rate = _time(lambda: vec.step(vec.action_space.sample()), seconds) * n_envs
@@ -94,6 +99,13 @@ def run(args: argparse.Namespace) -> int:
             vector[f"vector_entry_point_{n}"] = vector_steps_per_s(
                 "vector_entry_point", n, args.seconds
             )
+        # The batched env sharded over the cores, one shard per process (this one too).
+        workers = os.cpu_count() or 1
+        if workers > 1:
+            for n in (64, 128):
+                vector[f"vector_entry_point_workers{workers}_{n}"] = vector_steps_per_s(
+                    "vector_entry_point", n, args.seconds, workers=workers
+                )
     best = max(vector, key=vector.__getitem__)
     reference = reference_calls_per_s(args.seconds)
     out = {
@@ -101,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
         "steps_per_s_vector": vector[best],
         "vector_mode": best.rsplit("_", 1)[0],
         "n_envs": int(best.rsplit("_", 1)[1]),
+        # Processes of the best form: "workers" modes shard the batched env over the cores.
+        "workers": int(best.rsplit("_", 1)[0].split("workers")[1]) if "workers" in best else 1,
         "vector_all": vector,
         "ratio_vector_to_single": vector[best] / single,
         "reference_calls_per_s": reference,

@@ -1,0 +1,263 @@
+"""The batched env split over processes: one :class:`BatchedSonarMappingEnv` shard per core.
+
+A batched step is a few milliseconds of work per shard and its results pickle in about a
+tenth of a millisecond, so the pipe costs little. The first shard runs in the calling
+process, the others in worker processes, all at once. This is what
+``gymnasium.make_vec(..., vectorization_mode="vector_entry_point", workers=W)`` returns for
+``W > 1``; ``W = 1`` gives the in-process batched env.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import traceback
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from sonar_env.envs.batched import BatchedSonarMappingEnv
+
+
+def make_batched(
+    num_envs: int, *, workers: int = 1, context: str | None = None, **kwargs: Any
+) -> VectorEnv:
+    """The registered ``vector_entry_point``: the batched env, in-process or sharded.
+
+    Args:
+        num_envs: Number of sub-envs.
+        workers: Processes to spread them over, this one included (1: the batched env in
+            this process).
+        context: The multiprocessing start method of the workers (None: the platform's).
+        **kwargs: Keywords of :class:`BatchedSonarMappingEnv`.
+    """
+    if int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if workers == 1:
+        return BatchedSonarMappingEnv(num_envs, **kwargs)
+    return ShardedVectorEnv(num_envs, workers=int(workers), context=context, **kwargs)
+
+
+def _worker(conn: Connection, num_envs: int, kwargs: dict[str, Any]) -> None:
+    """Host one shard: answer ``(command, data)`` messages until "close".
+
+    A failing command is answered with its error and the worker serves on, as the shard
+    in the parent process does; only a failed construction ends it.
+    """
+    from sonar_env.blas import single_thread_blas
+
+    single_thread_blas()  # one core per shard: BLAS threads would fight the other shards
+    try:
+        env = BatchedSonarMappingEnv(num_envs, **kwargs)
+    except Exception as error:
+        conn.send(("error", _describe(error)))
+        conn.close()
+        return
+    conn.send(("ok", None))  # ready
+    try:
+        while True:
+            command, data = conn.recv()
+            if command == "close":
+                conn.send(("ok", None))
+                break
+            try:
+                if command == "step":
+                    answer: Any = env.step(data)
+                elif command == "reset":
+                    answer = env.reset(**data)
+                else:
+                    raise ValueError(f"unknown command {command!r}")
+            except Exception as error:  # reported; the parent raises it
+                conn.send(("error", _describe(error)))
+            else:
+                conn.send(("ok", answer))
+    except (KeyboardInterrupt, EOFError):
+        pass  # the parent went away or is being interrupted: nothing to report to
+    finally:
+        env.close()
+        conn.close()
+
+
+def _describe(error: Exception) -> str:
+    return f"{type(error).__name__}: {error}\n{traceback.format_exc()}"
+
+
+class ShardedVectorEnv(VectorEnv):
+    """``num_envs`` SonarMapping envs as ``workers`` batched shards, one process each.
+
+    Shard 0 is stepped in this process while the other shards step in theirs.
+
+    Sub-env ``i`` is the batched env's sub-env ``i``: ``reset(seed=s)`` seeds it ``s + i``
+    whichever shard holds it, so the episodes are those of one
+    :class:`~sonar_env.envs.batched.BatchedSonarMappingEnv` of ``num_envs`` (and of a
+    ``SyncVectorEnv``), observations, rewards and infos concatenated in sub-env order.
+    Spaces, autoreset (``NEXT_STEP``) and arguments are the batched env's; ``workers``
+    must not exceed ``num_envs``.
+
+    Raises:
+        ValueError: On bad ``num_envs`` or ``workers``.
+        RuntimeError: When a worker fails (its traceback is in the message).
+    """
+
+    metadata: dict[str, Any] = {  # noqa: RUF012  (VectorEnv declares it so)
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": [],
+    }
+
+    def __init__(
+        self, num_envs: int, *, workers: int = 2, context: str | None = None, **kwargs: Any
+    ) -> None:
+        if int(num_envs) != num_envs or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if not 1 <= workers <= num_envs:
+            raise ValueError(f"workers must be in [1, num_envs={num_envs}], got {workers}")
+        self.num_envs = int(num_envs)
+        self.render_mode = None
+        self.closed = False
+        # Shard w holds sub-envs bounds[w]:bounds[w + 1], as even as the split allows.
+        self._bounds = [round(w * self.num_envs / workers) for w in range(workers + 1)]
+        ctx = mp.get_context(context)
+        self._conns: list[Connection] = []
+        self._processes: list[Any] = []
+        for w in range(1, workers):
+            parent, child = ctx.Pipe()
+            size = self._bounds[w + 1] - self._bounds[w]
+            process = ctx.Process(  # type: ignore[attr-defined]
+                target=_worker, args=(child, size, kwargs), name=f"sonar-shard-{w}", daemon=True
+            )
+            process.start()
+            child.close()
+            self._conns.append(parent)
+            self._processes.append(process)
+        try:
+            # Built while the workers build theirs; the workers' spaces are the same.
+            self._local = BatchedSonarMappingEnv(self._bounds[1], **kwargs)
+            self._receive_all()
+        except BaseException:
+            self.close_extras()
+            self.closed = True
+            raise
+        self.single_observation_space = self._local.single_observation_space
+        self.single_action_space = self._local.single_action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        """Reset every sub-env (or those in ``options["reset_mask"]``), as the batched env."""
+        n = self.num_envs
+        if seed is not None and not isinstance(seed, int) and len(seed) != n:
+            raise ValueError(f"seed as a list needs one seed per sub-env ({n}), got {len(seed)}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is not None and not (
+            isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (n,)
+        ):
+            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},)")
+        requests = []
+        for w in range(len(self._conns) + 1):
+            lo, hi = self._bounds[w], self._bounds[w + 1]
+            shard_seed = (
+                seed if seed is None else seed + lo if isinstance(seed, int) else seed[lo:hi]
+            )
+            shard_options = dict(options)
+            if mask is not None:
+                shard_options["reset_mask"] = mask[lo:hi]
+            requests.append({"seed": shard_seed, "options": shard_options})
+        results = self._run("reset", requests)
+        return _concat([r[0] for r in results]), _concat([r[1] for r in results])
+
+    def step(
+        self, actions: NDArray[Any]
+    ) -> tuple[
+        dict[str, NDArray[Any]],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
+        """Step every shard at once and concatenate the results in sub-env order."""
+        actions = np.asarray(actions)
+        if actions.shape[:1] != (self.num_envs,):
+            raise ValueError(
+                f"actions must have a leading axis of num_envs={self.num_envs}, "
+                f"got shape {actions.shape}"
+            )
+        b = self._bounds
+        results = self._run("step", [actions[b[w] : b[w + 1]] for w in range(len(b) - 1)])
+        obs, reward, terminated, truncated, info = zip(*results, strict=True)
+        return (
+            _concat(list(obs)),
+            np.concatenate(reward),
+            np.concatenate(terminated),
+            np.concatenate(truncated),
+            _concat(list(info)),
+        )
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close the local shard and stop the workers (each closes its own)."""
+        if getattr(self, "_local", None) is not None:
+            self._local.close()
+        for conn in self._conns:
+            try:
+                conn.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass  # that worker is already gone
+        for conn, process in zip(self._conns, self._processes, strict=True):
+            try:
+                if conn.poll(10):
+                    conn.recv()
+            except (EOFError, OSError):
+                pass
+            process.join(timeout=10)
+            if process.is_alive():
+                process.terminate()
+            conn.close()
+
+    def _run(self, command: str, requests: list[Any]) -> list[Any]:
+        """Send each worker its request, run shard 0's here meanwhile, gather all answers."""
+        for w, (conn, request) in enumerate(zip(self._conns, requests[1:], strict=True), 1):
+            try:
+                conn.send((command, request))
+            except OSError:  # BrokenPipeError among them
+                raise RuntimeError(
+                    f"shard {w} (process {self._processes[w - 1].pid}) is gone: "
+                    "close this env and make a new one"
+                ) from None
+        try:
+            local: Any = (
+                self._local.step(requests[0])
+                if command == "step"
+                else self._local.reset(**requests[0])
+            )
+        except BaseException:
+            # Read the workers' answers anyway, or the next call would get these.
+            for conn in self._conns:
+                conn.recv()
+            raise
+        return [local, *self._receive_all()]
+
+    def _receive_all(self) -> list[Any]:
+        """Every worker's answer, in shard order; a worker's error is raised here."""
+        answers = []
+        for w, conn in enumerate(self._conns, start=1):
+            try:
+                status, payload = conn.recv()
+            except EOFError:
+                raise RuntimeError(
+                    f"shard {w} (process {self._processes[w - 1].pid}) died without answering"
+                ) from None
+            answers.append((status, payload))
+        errors = [f"shard {w}: {p}" for w, (s, p) in enumerate(answers, start=1) if s == "error"]
+        if errors:
+            raise RuntimeError("a worker of ShardedVectorEnv failed:\n" + "\n".join(errors))
+        return [payload for _, payload in answers]
+
+
+def _concat(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """Concatenate the shards' dicts of per-sub-env arrays along the sub-env axis."""
+    return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
