@@ -8,12 +8,12 @@ env step out of a 2 MB L2, which then runs from slower caches. Measured on the e
 the dense correlation cost about 210 us of a 500 us step, of which the product itself was
 70 us.
 
-:class:`ColumnBlocks` sorts the columns by their first non-zero row, cuts them into a few
-contiguous blocks and keeps, per block, only the rows on which one of its columns is
-non-zero. The product then reads about 46% of H's entries for the default ROI, in one small
-matrix product per block. Skipped entries are exact zeros, so only the order of the sums
-changes: the result equals the dense product to rounding, not bit for bit. An H with no
-such structure (a measured one, say) keeps the dense product, bit for bit.
+:class:`ColumnBlocks` sorts the columns by their first non-zero row, cuts them into
+equal-width blocks and keeps, per block, only the rows on which one of its columns is
+non-zero. For the default ROI the stacked blocks hold about half of H's entries, and the
+product is one stacked matmul. Skipped entries are exact zeros, so only the order of the
+sums changes: the result equals the dense product to rounding, not bit for bit. An H with
+no such structure (a measured one, say) keeps the dense product, bit for bit.
 """
 
 from __future__ import annotations
@@ -25,104 +25,87 @@ from numpy.typing import NDArray
 
 #: Blocks are worth having only when they skip at least this fraction of H's entries.
 MIN_SAVING = 0.2
-#: What one more block costs (a gather and a matrix product call), as a fraction of H's
-#: entries: a block must skip more than this to be added.
-BLOCK_COST = 0.01
+#: What one more block costs (one more small product inside the one stacked matmul), as a
+#: fraction of H's entries: a block must save more than this to be added.
+BLOCK_COST = 0.005
 #: Most blocks considered.
-MAX_BLOCKS = 16
-#: Above this many columns the partition is not searched (its cost grows as columns^2).
-MAX_COLUMNS = 2048
+MAX_BLOCKS = 32
 
 
 class ColumnBlocks:
     """``Hc @ g`` (``Hc`` = Hn^H, (n, m)) that reads only each column block's non-zero rows.
 
+    The columns, sorted by their first non-zero row, are cut into ``k`` blocks of equal
+    width; block ``b`` keeps the rows on which one of its columns is non-zero, padded with
+    zeros to the widest block's count, so that all blocks stack into one (k, C, R) array
+    and the product is one stacked matmul: a gather, the matmul and a take, whatever k is.
+
     Args:
         Hc: The conjugated, transposed, normalised sensing matrix (n, m).
 
     Attributes:
-        blocks: Per block, ``(start, stop, rows, Hb)``: the block is columns
-            ``order[start:stop]`` and ``Hb = Hc[order[start:stop]][:, rows]``; empty when
-            the dense product is kept.
-        fraction: The fraction of ``Hc``'s entries the blocked product reads (1.0: dense).
+        blocks: The stacked blocks (k, C, R), or None when the dense product is kept.
+        rows: Per block, the rows of ``g`` it reads (k, R); padding reads row 0 against a
+            zero of ``blocks``, which adds an exact zero for a finite ``g``.
+        slots: Where column j's result lies in the flattened (k * C) product.
+        fraction: The fraction of ``Hc``'s entries the stacked blocks hold (1.0: dense).
     """
 
     def __init__(self, Hc: NDArray) -> None:
         self.Hc = Hc
         n, m = Hc.shape
-        self.blocks: list[tuple[int, int, NDArray[np.intp] | slice, NDArray]] = []
+        self.blocks: NDArray | None = None
+        self.rows = np.zeros((0, 0), dtype=np.intp)
+        self.slots = np.zeros(0, dtype=np.intp)
         self.fraction = 1.0
-        self._order: NDArray[np.intp] | None = None
-        self._inverse: NDArray[np.intp] | None = None
         nonzero = Hc != 0
-        if n < 2 or n > MAX_COLUMNS or nonzero.mean() > 1.0 - MIN_SAVING:
+        if n < 2 or nonzero.mean() > 1.0 - MIN_SAVING:
             return
         order = np.argsort(nonzero.argmax(axis=1), kind="stable")
-        cuts, cost = _partition(nonzero[order])
-        if cost > (1.0 - MIN_SAVING) * n * m:
+        k, cuts, rows = _partition(nonzero[order])
+        width, depth = max(np.diff(cuts)), max(r.size for r in rows)
+        if k * width * depth > (1.0 - MIN_SAVING) * n * m:
             return
-        for start, stop in itertools.pairwise(cuts):
-            rows = np.flatnonzero(nonzero[order[start:stop]].any(axis=0))
-            # A contiguous run of rows is a view of g, not a gather.
-            contiguous = rows[-1] - rows[0] + 1 == rows.size
-            index: NDArray[np.intp] | slice = (
-                slice(int(rows[0]), int(rows[-1]) + 1) if contiguous else rows
-            )
-            block = np.ascontiguousarray(Hc[order[start:stop]][:, rows])
-            self.blocks.append((start, stop, index, block))
-        self.fraction = sum(b[3].size for b in self.blocks) / (n * m)
-        self._order = order
-        self._inverse = np.argsort(order)
+        blocks = np.zeros((k, width, depth), dtype=Hc.dtype)
+        self.rows = np.zeros((k, depth), dtype=np.intp)
+        self.slots = np.empty(n, dtype=np.intp)
+        for b, (lo, hi) in enumerate(itertools.pairwise(cuts)):
+            cols, r = order[lo:hi], rows[b]
+            blocks[b, : hi - lo, : r.size] = Hc[np.ix_(cols, r)]
+            self.rows[b, : r.size] = r
+            self.slots[cols] = b * width + np.arange(hi - lo)
+        self.blocks = blocks
+        self.fraction = blocks.size / (n * m)
 
     def __call__(self, g: NDArray) -> NDArray:
-        """``Hc @ g`` for one signal (m,)."""
-        if self._inverse is None:
+        """``Hc @ g`` for one finite signal (m,)."""
+        if self.blocks is None:
             return self.Hc @ g
-        out = np.empty(self.Hc.shape[0], np.result_type(self.Hc.dtype, g.dtype))
-        for start, stop, rows, block in self.blocks:
-            # np.dot: less dispatch than the matmul gufunc, and out is a contiguous slice.
-            np.dot(block, g[rows], out=out[start:stop])
-        return out.take(self._inverse)
+        return np.matmul(self.blocks, g[self.rows][..., None]).reshape(-1).take(self.slots)
 
     def batch(self, A: NDArray) -> NDArray:
-        """``A @ Hc.T`` for a batch of signals as rows, (B, m) -> (B, n)."""
-        if self._inverse is None:
+        """``A @ Hc.T`` for a batch of finite signals as rows, (B, m) -> (B, n)."""
+        if self.blocks is None:
             return A @ self.Hc.T
-        out = np.empty((A.shape[0], self.Hc.shape[0]), np.result_type(self.Hc.dtype, A.dtype))
-        for start, stop, rows, block in self.blocks:
-            np.matmul(A[:, rows], block.T, out=out[:, start:stop])
-        return out.take(self._inverse, axis=1)
+        # (k, B, R) @ (k, R, C) -> (k, B, C), then columns back in H's order.
+        out = np.matmul(A[:, self.rows].transpose(1, 0, 2), self.blocks.transpose(0, 2, 1))
+        return out.transpose(1, 0, 2).reshape(A.shape[0], -1).take(self.slots, axis=1)
 
 
-def _partition(nonzero: NDArray[np.bool_]) -> tuple[list[int], float]:
-    """Cut the (sorted) columns into contiguous blocks: the cuts and entries read.
+def _partition(nonzero: NDArray[np.bool_]) -> tuple[int, list[int], list[NDArray[np.intp]]]:
+    """Cut the sorted columns (rows of ``nonzero``, (n, m)) into k equal-width blocks.
 
-    Minimises entries read plus ``BLOCK_COST`` of H per block, by dynamic programming over
-    the cut points. ``nonzero`` is (n, m): column j of H is row j here.
+    Returns ``k``, the cut points and each block's rows; ``k`` minimises the stacked
+    blocks' size plus ``BLOCK_COST`` of H per block.
     """
     n, m = nonzero.shape
-    # first[i, r]: the first column >= i that is non-zero in row r (n if none), so a block
-    # i..j-1 reads row r when first[i, r] < j.
-    first = np.full((n + 1, m), n, dtype=np.intp)
-    for i in range(n - 1, -1, -1):
-        first[i] = np.where(nonzero[i], i, first[i + 1])
-    # read[i, j]: entries the block of columns i..j-1 reads (j > i).
-    read = np.full((n + 1, n + 1), np.inf)
-    span = np.arange(n + 1)
-    for i in range(n):
-        rows_by_j = np.bincount(first[i], minlength=n + 1)[:n].cumsum()  # rows read, j = k + 1
-        read[i, i + 1 :] = (span[i + 1 :] - i) * rows_by_j[i:]
-    cost_per_block = BLOCK_COST * n * m
-    best = np.full((MAX_BLOCKS + 1, n + 1), np.inf)
-    best[0, 0] = 0.0
-    back = np.zeros((MAX_BLOCKS + 1, n + 1), dtype=np.intp)
-    for k in range(1, MAX_BLOCKS + 1):
-        totals = best[k - 1][:, None] + read  # (from i, to j)
-        back[k] = totals.argmin(axis=0)
-        best[k] = totals[back[k], span]
-    scores = best[1:, n] + cost_per_block * np.arange(1, MAX_BLOCKS + 1)
-    k = int(scores.argmin()) + 1
-    cuts = [n]
-    for level in range(k, 0, -1):
-        cuts.append(int(back[level, cuts[-1]]))
-    return cuts[::-1], float(best[k, n])
+    best: tuple[float, int, list[int], list[NDArray[np.intp]]] | None = None
+    for k in range(1, min(MAX_BLOCKS, n) + 1):
+        cuts = [round(b * n / k) for b in range(k + 1)]
+        rows = [np.flatnonzero(nonzero[lo:hi].any(axis=0)) for lo, hi in itertools.pairwise(cuts)]
+        size = k * max(np.diff(cuts)) * max(r.size for r in rows)
+        score = size + BLOCK_COST * n * m * k
+        if best is None or score < best[0]:
+            best = (score, k, cuts, rows)
+    assert best is not None  # n >= 2: k = 1 was tried
+    return best[1], best[2], best[3]

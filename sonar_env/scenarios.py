@@ -155,7 +155,7 @@ class ScenarioGenerator:
             if c.mode == "random":
                 return Scenario(scene, start)
             shadowed = self.shadowed(scene, start)
-            if int(np.sum(shadowed)) >= c.min_shadowed:
+            if int(np.count_nonzero(shadowed)) >= c.min_shadowed:
                 return Scenario(scene, start, shadowed)
         raise RuntimeError(
             f"could not draw a scene meeting {c} in {c.max_tries} tries: loosen min_spacing, "

@@ -17,6 +17,14 @@ from sonar_env.mapping import fuse_batch, score_batch
 from sonar_env.robot import Action, motion_cost
 from sonar_env.scene import Scene
 
+#: What a vector env's step returns: observations, rewards, terminated, truncated, infos.
+VectorStep = tuple[
+    dict[str, NDArray[Any]],
+    NDArray[np.float64],
+    NDArray[np.bool_],
+    NDArray[np.bool_],
+    dict[str, Any],
+]
 #: Solvers whose batch solve is vectorised over the batch (recon._greedy).
 BATCHED_SOLVERS = ("omp", "ols")
 
@@ -70,6 +78,10 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     ```
 
     * ``num_envs``: number of sub-envs.
+    * ``workers``: through ``make_vec`` only: ``W > 1`` splits the sub-envs into ``W``
+      shards, one per process, this one included
+      (:class:`~sonar_env.envs.sharded.ShardedVectorEnv`: the same episodes, about 1.4x
+      the steps per second on 2 cores); 1 by default.
     * ``max_episode_steps``: truncation length (``None``: never truncate).
     * every keyword of :class:`SonarMappingEnv` except ``render_mode`` (no rendering),
       ``backend`` (the batch is simulated) and the image solvers (``solver`` must be
@@ -225,15 +237,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self._autoreset[idx] = False
         return self._observation(), self._info()
 
-    def step(
-        self, actions: NDArray[Any]
-    ) -> tuple[
-        dict[str, NDArray[Any]],
-        NDArray[np.float64],
-        NDArray[np.bool_],
-        NDArray[np.bool_],
-        dict[str, Any],
-    ]:
+    def step(self, actions: NDArray[Any]) -> VectorStep:
         """Step every sub-env; those whose episode ended last step are reset instead."""
         actions = np.asarray(actions)
         n = self.num_envs

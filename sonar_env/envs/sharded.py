@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from sonar_env.envs.batched import BatchedSonarMappingEnv
+from sonar_env.envs.batched import BatchedSonarMappingEnv, VectorStep
 
 
 def make_batched(
@@ -171,15 +171,7 @@ class ShardedVectorEnv(VectorEnv):
         results = self._run("reset", requests)
         return _concat([r[0] for r in results]), _concat([r[1] for r in results])
 
-    def step(
-        self, actions: NDArray[Any]
-    ) -> tuple[
-        dict[str, NDArray[Any]],
-        NDArray[np.float64],
-        NDArray[np.bool_],
-        NDArray[np.bool_],
-        dict[str, Any],
-    ]:
+    def step(self, actions: NDArray[Any]) -> VectorStep:
         """Step every shard at once and concatenate the results in sub-env order."""
         actions = np.asarray(actions)
         if actions.shape[:1] != (self.num_envs,):
