@@ -240,7 +240,7 @@ def unit_noise(
     samples). A two-level inverse-CDF lookup in ``normal`` (2, 4096): 12 of the sample's
     16 bits pick one of 4096 equal-probability bins; the two outermost bins (probability
     1/2048 in all) are split again into 4096 by a second, salted draw, so the tails run to
-    5.5 sigma and both levels (32 KB) stay in L1 cache. Row 0 holds the bin centres'
+    5.4 sigma and both levels (32 KB) stay in L1 cache. Row 0 holds the bin centres'
     quantiles, row 1 those of the lowest bin's sub-bins; the highest bin is its mirror.
     """
     i = _bin(word, k)

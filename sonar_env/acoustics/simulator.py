@@ -543,7 +543,7 @@ def _normal_table() -> NDArray[np.float32]:
     """The two-level inverse-CDF table of :func:`~sonar_env.acoustics.kernels.unit_noise`.
 
     Row 0: N(0, 1) quantiles at the centres of 4096 equal-probability bins. Row 1: those
-    of the lowest bin split into 4096 (probabilities (j + 0.5) / 2^24), down to -5.5 sigma.
+    of the lowest bin split into 4096 (probabilities (j + 0.5) / 2^24), down to -5.4 sigma.
     After the ADC rounds noise of 3 LSB rms, the counts' distribution is within 1e-4 (total
     variation) of exact Gaussian noise's, tails included.
     """
@@ -573,7 +573,7 @@ def gaussian_noise(
 
     One key is drawn from ``rng`` (:func:`noise_key`); the value at flat index ``k`` is
     :func:`~sonar_env.acoustics.kernels.unit_noise` of it, a lookup in a two-level
-    inverse-CDF table (4096 bins, the extreme two split again: Gaussian to 5.5 sigma).
+    inverse-CDF table (4096 bins, the extreme two split again: Gaussian to 5.4 sigma).
 
     Args:
         rng: The source of the key.

@@ -66,8 +66,9 @@ class SimulatedBackend(AcquisitionBackend):
     ) -> NDArray[np.float64]:
         """The picked samples of a capture, bit for bit those of :meth:`acquire`.
 
-        The echoes are synthesised whole (cheap); noise, rounding and clipping run on the
-        picked samples only, and ``rng`` advances as for a whole capture. A subclass that
+        The echoes are synthesised whole (cheap); noise (counter-based: see
+        :func:`~sonar_env.acoustics.simulator.noise_key`), rounding and clipping run on the
+        picked samples only, and ``rng`` advances as for a whole capture (one draw). A subclass that
         overrides :meth:`acquire` (a fault model, say) gets the interface's default, which
         goes through its :meth:`acquire`.
         """
