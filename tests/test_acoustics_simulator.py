@@ -292,3 +292,33 @@ def test_noise_at_a_sample_does_not_depend_on_the_samples_produced():
     some = np.array([5, 17, 4000, 4001, 9000, 16383], dtype=np.int64)
     part = sim.acquire_batch([scene], [Pose()], [np.random.default_rng(3)], some)[0]
     assert np.array_equal(part, full[some])
+
+
+def test_noise_words_are_splitmix64_and_lanes_index_the_table():
+    from sonar_env.acoustics import kernels
+    from sonar_env.acoustics.simulator import _normal_table
+
+    # SplitMix64's published first outputs for seed 1234567.
+    expected = [6457827717110365317, 3203168211198807973, 9817491932198370423]
+    assert [int(kernels.noise_word(np.uint64(1234567), g)) for g in range(3)] == expected
+
+    mask = (1 << 64) - 1
+
+    def word(key, g):  # SplitMix64, output g, in Python integers
+        z = (key + (g + 1) * 0x9E3779B97F4A7C15) & mask
+        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & mask
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
+        return z ^ (z >> 31)
+
+    table = _normal_table()
+    for key in (0, 1, 2**63, mask, 0x5DEECE66D):
+        got = kernels.unit_noise_array(table, np.uint64(key), 4003)
+        ref = []
+        for k in range(4003):
+            b = (word(key, k >> 2) >> (16 * (k & 3) + 4)) & 4095
+            if 0 < b < 4095:
+                ref.append(table[0, b])
+            else:  # an extreme bin: its sub-bin comes from the salted word
+                sub = (word(key ^ 0xD1B54A32D192ED03, k >> 2) >> (16 * (k & 3) + 4)) & 4095
+                ref.append(table[1, sub] if b == 0 else -table[1, sub])
+        assert np.array_equal(got, np.array(ref, dtype=np.float32))

@@ -91,17 +91,32 @@ def test_the_default_envs_h_is_read_at_about_half():
 
 
 @pytest.mark.parametrize("complex_", [False, True])
-def test_omp_on_a_banded_h_matches_the_textbook(complex_):
+@pytest.mark.parametrize("atoms", [1, 2, 3, 6])  # 1 and 2 take the solver's scalar paths
+def test_omp_on_a_banded_h_matches_the_textbook(complex_, atoms):
     H = _banded(np.complex128 if complex_ else np.float64, seed=4)
     rng = np.random.default_rng(5)
     f = np.zeros(H.shape[1], H.dtype)
     f[[3, 17, 41]] = [1.0, -0.7, 0.5]
     g = H @ f + 0.01 * rng.standard_normal(H.shape[0])
-    solver = recon.OMPSolver(H, max_atoms=6, novelty=0.0)
+    solver = recon.OMPSolver(H, max_atoms=atoms, novelty=0.0)
     assert solver.model.correlate.blocks is not None  # the blocked path is under test
     got = solver.solve(g)
-    coef, support = textbook_omp(H, g, max_atoms=6, novelty=0.0)
-    assert np.array_equal(got.support, support)
+    coef, support = textbook_omp(H, g, max_atoms=atoms, novelty=0.0)
+    assert got.support.size == atoms and np.array_equal(got.support, support)
     np.testing.assert_allclose(got.coef, coef, rtol=1e-9, atol=1e-12)
     batch = solver.solve(np.stack([g, 2 * g], axis=1))
     np.testing.assert_allclose(batch.coef[:, 0], got.coef, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("atoms", [1, 2, 3])
+def test_single_precision_small_supports_match_the_textbook(atoms):
+    # The sensor's case: complex64 H and signal, one to three atoms.
+    H = _banded(np.complex64, seed=6)
+    rng = np.random.default_rng(7)
+    f = np.zeros(H.shape[1], np.complex64)
+    f[[5, 22, 40]] = [1.0, 0.8j, -0.6]
+    g = (H @ f + 0.01 * rng.standard_normal(H.shape[0])).astype(np.complex64)
+    got = recon.OMPSolver(H, max_atoms=atoms, novelty=0.0).solve(g)
+    coef, support = textbook_omp(H.astype(np.complex128), g.astype(np.complex128), atoms, 0.0)
+    assert np.array_equal(got.support, support)
+    np.testing.assert_allclose(got.coef, coef, rtol=1e-4, atol=1e-5)

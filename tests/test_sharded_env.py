@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import multiprocessing
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -79,8 +81,46 @@ def test_errors_are_raised_and_the_env_stays_usable():
 
 
 def test_a_bad_keyword_fails_in_the_constructor_and_leaves_no_worker():
+    before = set(multiprocessing.active_children())
     with pytest.raises(ValueError, match="render"):
         ShardedVectorEnv(4, workers=2, render_mode="rgb_array")
+    assert set(multiprocessing.active_children()) <= before
+
+
+def test_a_bad_action_is_refused_before_any_shard_steps():
+    sharded = ShardedVectorEnv(3, workers=2, max_episode_steps=MAX_EPISODE_STEPS)
+    batched = BatchedSonarMappingEnv(3, max_episode_steps=MAX_EPISODE_STEPS)
+    try:
+        assert same(sharded.reset(seed=2), batched.reset(seed=2))
+        with pytest.raises(ValueError, match="integers"):
+            sharded.step(np.array([0, 0, 99]))  # only the worker's slice is bad
+        for actions in ([1, 8, 9], [0, 2, 1], [3, 3, 3]):
+            assert same(sharded.step(np.array(actions)), batched.step(np.array(actions)))
+    finally:
+        sharded.close()
+        batched.close()
+
+
+def test_with_the_image_observation_shards_agree_but_for_float32_rounding():
+    # The batched solve's BLAS products round by batch size: the coefficients (the image)
+    # may differ in the last float32 bits between shards of 2 and one batch of 4; the
+    # supports, and so maps, rewards and infos, do not.
+    kwargs = {"observe_image": True, "max_episode_steps": MAX_EPISODE_STEPS}
+    sharded = ShardedVectorEnv(4, workers=2, **kwargs)
+    batched = BatchedSonarMappingEnv(4, **kwargs)
+    try:
+        results = [(sharded.reset(seed=5), batched.reset(seed=5))]
+        rng = np.random.default_rng(1)
+        for _ in range(15):
+            actions = rng.integers(0, 10, 4)
+            results.append((sharded.step(actions), batched.step(actions)))
+        for a, b in results:
+            obs_a, obs_b = a[0], b[0]
+            np.testing.assert_allclose(obs_a.pop("image"), obs_b.pop("image"), atol=1e-5)
+            assert same(a, b)
+    finally:
+        sharded.close()
+        batched.close()
 
 
 def test_a_dead_worker_is_a_clear_error():

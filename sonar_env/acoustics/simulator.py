@@ -544,8 +544,10 @@ def _normal_table() -> NDArray[np.float32]:
 
     Row 0: N(0, 1) quantiles at the centres of 4096 equal-probability bins. Row 1: those
     of the lowest bin split into 4096 (probabilities (j + 0.5) / 2^24), down to -5.4 sigma.
-    After the ADC rounds noise of 3 LSB rms, the counts' distribution is within 1e-4 (total
-    variation) of exact Gaussian noise's, tails included.
+    The noise's CDF is within half a bin (1.2e-4) of the Gaussian's in the body and within
+    3e-8 in the refined tails; after the ADC rounds 3 LSB rms noise, the counts are about
+    1e-3 from exact Gaussian noise's in total variation (a 65,536-bin table: 8e-5, but it
+    stops at 4.3 sigma and does not fit in L1).
     """
     bins = kernels.NORMAL_BINS
     centre = (np.arange(bins) + 0.5) / bins
@@ -557,9 +559,10 @@ def _normal_table() -> NDArray[np.float32]:
 def noise_key(rng: np.random.Generator) -> int:
     """One raw 64-bit draw of ``rng``: the key of a capture's noise stream.
 
-    The simulator's noise is counter-based: the 16-bit uniform at flat sample ``k`` of a
-    capture is :func:`~sonar_env.acoustics.kernels.noise_index` of this key, computed for
-    the samples a capture produces and no others. Every capture given a generator takes
+    The simulator's noise is counter-based: flat sample ``k`` of a capture takes the 16
+    bits ``k % 4`` of :func:`~sonar_env.acoustics.kernels.noise_word` of this key and
+    ``k // 4`` (the top 12 pick its bin of the normal table), computed for the samples a
+    capture produces and no others. Every capture given a generator takes
     one key (whether the rig is noisy or not), so ``rng`` advances by one output per
     capture whichever samples are kept.
     """

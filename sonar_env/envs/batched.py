@@ -25,6 +25,25 @@ VectorStep = tuple[
     NDArray[np.bool_],
     dict[str, Any],
 ]
+
+
+def check_actions(actions: Any, num_envs: int, discrete: bool) -> NDArray[Any]:
+    """``actions`` as an array, checked before anything is stepped.
+
+    Raises:
+        ValueError: If there is not one action per sub-env, or a discrete one is not an
+            integer in the action range.
+    """
+    a = np.asarray(actions)
+    if a.shape[:1] != (num_envs,):
+        raise ValueError(
+            f"actions must have a leading axis of num_envs={num_envs}, got shape {a.shape}"
+        )
+    if discrete and not np.all((a >= 0) & (a < len(Action)) & (a == np.rint(a))):
+        raise ValueError(f"actions must be integers in [0, {len(Action) - 1}], got {actions!r}")
+    return a
+
+
 #: Solvers whose batch solve is vectorised over the batch (recon._greedy).
 BATCHED_SOLVERS = ("omp", "ols")
 
@@ -80,8 +99,9 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     * ``num_envs``: number of sub-envs.
     * ``workers``: through ``make_vec`` only: ``W > 1`` splits the sub-envs into ``W``
       shards, one per process, this one included
-      (:class:`~sonar_env.envs.sharded.ShardedVectorEnv`: the same episodes, about 1.4x
-      the steps per second on 2 cores); 1 by default.
+      (:class:`~sonar_env.envs.sharded.ShardedVectorEnv`: the same episodes; on 2 cores
+      1.2x to 1.5x the steps per second of 64 envs in one process, 1.4x to 1.8x with 128);
+      1 by default.
     * ``max_episode_steps``: truncation length (``None``: never truncate).
     * every keyword of :class:`SonarMappingEnv` except ``render_mode`` (no rendering),
       ``backend`` (the batch is simulated) and the image solvers (``solver`` must be
@@ -239,16 +259,8 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
 
     def step(self, actions: NDArray[Any]) -> VectorStep:
         """Step every sub-env; those whose episode ended last step are reset instead."""
-        actions = np.asarray(actions)
+        actions = check_actions(actions, self.num_envs, self._discrete)
         n = self.num_envs
-        if actions.shape[:1] != (n,):
-            raise ValueError(
-                f"actions must have a leading axis of num_envs={n}, got shape {actions.shape}"
-            )
-        if self._discrete and not np.all(
-            (actions >= 0) & (actions < len(Action)) & (actions == np.rint(actions))
-        ):
-            raise ValueError(f"actions must be integers in [0, {len(Action) - 1}], got {actions!r}")
         resetting = self._autoreset.copy()
         stop = np.zeros(n, dtype=bool)
         if self._discrete:

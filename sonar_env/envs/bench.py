@@ -67,7 +67,7 @@ def vector_steps_per_s(
 def reference_calls_per_s(seconds: float) -> float:
     """Small numpy calls per second: how fast this machine is at what an env step is made of.
 
-    The shared 2-core VM's speed drifts by up to 1.7x between hours; this number drifts with
+    The shared 2-core VM's speed drifts by up to 1.8x between hours; this number drifts with
     it, so ``steps_per_s_* / reference_calls_per_s`` compares runs made at different times.
     """
     a = np.ones(324, dtype=np.complex64)
@@ -99,22 +99,28 @@ def run(args: argparse.Namespace) -> int:
             vector[f"vector_entry_point_{n}"] = vector_steps_per_s(
                 "vector_entry_point", n, args.seconds
             )
-        # The batched env sharded over the cores, one shard per process (this one too).
-        workers = os.cpu_count() or 1
-        if workers > 1:
-            for n in (64, 128):
+        # The batched env sharded over the cores this process may use, one shard per
+        # process (this one too).
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+        cores = cores or os.cpu_count() or 1
+        for n in (64, 128):
+            workers = min(cores, n)
+            if workers > 1:
                 vector[f"vector_entry_point_workers{workers}_{n}"] = vector_steps_per_s(
                     "vector_entry_point", n, args.seconds, workers=workers
                 )
     best = max(vector, key=vector.__getitem__)
+    form, n_best = best.rsplit("_", 1)
+    mode, _, workers_best = form.partition("_workers")
     reference = reference_calls_per_s(args.seconds)
     out = {
         "steps_per_s_single": single,
         "steps_per_s_vector": vector[best],
-        "vector_mode": best.rsplit("_", 1)[0],
-        "n_envs": int(best.rsplit("_", 1)[1]),
-        # Processes of the best form: "workers" modes shard the batched env over the cores.
-        "workers": int(best.rsplit("_", 1)[0].split("workers")[1]) if "workers" in best else 1,
+        # The best form as make_vec takes it: vectorization_mode, num_envs and (for the
+        # batched env sharded over the cores) workers.
+        "vector_mode": mode,
+        "n_envs": int(n_best),
+        "workers": int(workers_best) if workers_best else 1,
         "vector_all": vector,
         "ratio_vector_to_single": vector[best] / single,
         "reference_calls_per_s": reference,
@@ -132,7 +138,13 @@ def run(args: argparse.Namespace) -> int:
         json.dumps(
             {
                 k: out[k]
-                for k in ("steps_per_s_single", "steps_per_s_vector", "vector_mode", "n_envs")
+                for k in (
+                    "steps_per_s_single",
+                    "steps_per_s_vector",
+                    "vector_mode",
+                    "n_envs",
+                    "workers",
+                )
             }
         )
     )

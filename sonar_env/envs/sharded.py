@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from sonar_env.envs.batched import BatchedSonarMappingEnv, VectorStep
+from sonar_env.envs.batched import BatchedSonarMappingEnv, VectorStep, check_actions
 
 
 def make_batched(
@@ -92,14 +92,22 @@ class ShardedVectorEnv(VectorEnv):
 
     Sub-env ``i`` is the batched env's sub-env ``i``: ``reset(seed=s)`` seeds it ``s + i``
     whichever shard holds it, so the episodes are those of one
-    :class:`~sonar_env.envs.batched.BatchedSonarMappingEnv` of ``num_envs`` (and of a
-    ``SyncVectorEnv``), observations, rewards and infos concatenated in sub-env order.
-    Spaces, autoreset (``NEXT_STEP``) and arguments are the batched env's; ``workers``
-    must not exceed ``num_envs``.
+    :class:`~sonar_env.envs.batched.BatchedSonarMappingEnv` of ``num_envs``, observations,
+    rewards and infos concatenated in sub-env order: captures, supports, maps, rewards and
+    infos bit for bit, the optional ``image`` to float32 rounding (the batched solve's
+    BLAS products round by batch size; a support could differ only on a near tie, as
+    between the batched env and a ``SyncVectorEnv``). Spaces, autoreset (``NEXT_STEP``)
+    and arguments are the batched env's; ``workers`` must not exceed ``num_envs``.
+
+    Shard 0 uses this process's BLAS setting (:func:`sonar_env.blas.single_thread_blas`
+    for one thread); the workers run BLAS on one thread each.
 
     Raises:
-        ValueError: On bad ``num_envs`` or ``workers``.
-        RuntimeError: When a worker fails (its traceback is in the message).
+        ValueError: On bad ``num_envs``, ``workers`` or actions (checked before any shard
+            steps).
+        RuntimeError: When a worker fails (its traceback is in the message). A step that
+            failed in some shards leaves them out of step with the others: the env then
+            refuses to go on until it is closed and made anew.
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012  (VectorEnv declares it so)
@@ -112,27 +120,32 @@ class ShardedVectorEnv(VectorEnv):
     ) -> None:
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if not 1 <= workers <= num_envs:
-            raise ValueError(f"workers must be in [1, num_envs={num_envs}], got {workers}")
+        if int(workers) != workers or not 1 <= workers <= num_envs:
+            raise ValueError(
+                f"workers must be an integer in [1, num_envs={num_envs}], got {workers!r}"
+            )
+        workers = int(workers)
         self.num_envs = int(num_envs)
         self.render_mode = None
         self.closed = False
+        self._broken: str | None = None
         # Shard w holds sub-envs bounds[w]:bounds[w + 1], as even as the split allows.
         self._bounds = [round(w * self.num_envs / workers) for w in range(workers + 1)]
         ctx = mp.get_context(context)
         self._conns: list[Connection] = []
         self._processes: list[Any] = []
-        for w in range(1, workers):
-            parent, child = ctx.Pipe()
-            size = self._bounds[w + 1] - self._bounds[w]
-            process = ctx.Process(  # type: ignore[attr-defined]
-                target=_worker, args=(child, size, kwargs), name=f"sonar-shard-{w}", daemon=True
-            )
-            process.start()
-            child.close()
-            self._conns.append(parent)
-            self._processes.append(process)
         try:
+            for w in range(1, workers):
+                parent, child = ctx.Pipe()
+                size = self._bounds[w + 1] - self._bounds[w]
+                process = ctx.Process(  # type: ignore[attr-defined]
+                    target=_worker, args=(child, size, kwargs), name=f"sonar-shard-{w}"
+                )
+                process.daemon = True
+                self._conns.append(parent)
+                self._processes.append(process)
+                process.start()
+                child.close()
             # Built while the workers build theirs; the workers' spaces are the same.
             self._local = BatchedSonarMappingEnv(self._bounds[1], **kwargs)
             self._receive_all()
@@ -173,14 +186,15 @@ class ShardedVectorEnv(VectorEnv):
 
     def step(self, actions: NDArray[Any]) -> VectorStep:
         """Step every shard at once and concatenate the results in sub-env order."""
-        actions = np.asarray(actions)
-        if actions.shape[:1] != (self.num_envs,):
-            raise ValueError(
-                f"actions must have a leading axis of num_envs={self.num_envs}, "
-                f"got shape {actions.shape}"
-            )
+        # Checked here, before any shard steps: a shard refusing its slice would leave
+        # the others a step ahead.
+        actions = check_actions(actions, self.num_envs, self._local._discrete)
         b = self._bounds
-        results = self._run("step", [actions[b[w] : b[w + 1]] for w in range(len(b) - 1)])
+        try:
+            results = self._run("step", [actions[b[w] : b[w + 1]] for w in range(len(b) - 1)])
+        except BaseException as error:
+            self._broken = f"a step failed ({type(error).__name__}: {error})"
+            raise
         obs, reward, terminated, truncated, info = zip(*results, strict=True)
         return (
             _concat(list(obs)),
@@ -212,6 +226,10 @@ class ShardedVectorEnv(VectorEnv):
 
     def _run(self, command: str, requests: list[Any]) -> list[Any]:
         """Send each worker its request, run shard 0's here meanwhile, gather all answers."""
+        if self._broken is not None:
+            raise RuntimeError(
+                f"this ShardedVectorEnv is out of step: {self._broken}; close it and make a new one"
+            )
         for w, (conn, request) in enumerate(zip(self._conns, requests[1:], strict=True), 1):
             try:
                 conn.send((command, request))
@@ -227,9 +245,13 @@ class ShardedVectorEnv(VectorEnv):
                 else self._local.reset(**requests[0])
             )
         except BaseException:
-            # Read the workers' answers anyway, or the next call would get these.
+            # Read the workers' answers anyway, or the next call would get these; a dead
+            # worker must not hide the error being raised.
             for conn in self._conns:
-                conn.recv()
+                try:
+                    conn.recv()
+                except (EOFError, OSError):
+                    pass
             raise
         return [local, *self._receive_all()]
 
