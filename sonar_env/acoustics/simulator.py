@@ -211,25 +211,21 @@ class EchoSimulator:
     ) -> None:
         """:meth:`acquire_batch` of wall-free first-order scenes in one compiled call."""
         B, size = len(scenes), self.n * self.n * self.rig.n_samples
-        noise = self.rig.noise_lsb > 0
+        arrays = [self._scene_arrays(sc) for sc in scenes]
         if B == 1:
-            # One capture (a sensor's gated reading, every env step): no lists to gather.
-            p, rng = poses[0], rngs[0]
-            (wx, wy), radii = self._scene_arrays(scenes[0])
+            # One capture (a sensor's gated reading, every env step): no concatenation.
+            (wx, wy), radii = arrays[0]
             offsets = np.array([0, len(radii)], dtype=np.int64)
-            pose = np.array([[p.x, p.y, math.cos(p.heading), math.sin(p.heading)]])
-            noisy = np.array([rng is not None and noise])
-            keys = np.array([0 if rng is None else noise_key(rng)], dtype=np.uint64)
         else:
-            arrays = [self._scene_arrays(sc) for sc in scenes]
             offsets = np.zeros(B + 1, dtype=np.int64)
             np.cumsum([len(r) for _, r in arrays], out=offsets[1:])
             wx = np.concatenate([xy[0] for xy, _ in arrays])
             wy = np.concatenate([xy[1] for xy, _ in arrays])
             radii = np.concatenate([r for _, r in arrays])
-            pose = np.array([(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in poses])
-            noisy = np.array([r is not None and noise for r in rngs])
-            keys = np.array([0 if r is None else noise_key(r) for r in rngs], dtype=np.uint64)
+        pose = np.array([(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in poses])
+        noise = self.rig.noise_lsb > 0
+        noisy = np.array([r is not None and noise for r in rngs])
+        keys = np.array([0 if r is None else noise_key(r) for r in rngs], dtype=np.uint64)
         outside = kernels.first_order_batch(
             out,
             samples,

@@ -44,6 +44,38 @@ def check_actions(actions: Any, num_envs: int, discrete: bool) -> NDArray[Any]:
     return a
 
 
+def reset_arguments(
+    seed: int | list[int | None] | None, options: dict[str, Any] | None, num_envs: int
+) -> tuple[list[int | None], NDArray[np.bool_], dict[str, Any]]:
+    """``reset``'s arguments per sub-env: seeds, the reset mask, and the other options.
+
+    Sub-env ``i`` of an int ``seed`` gets ``seed + i``, as in ``SyncVectorEnv``; no
+    ``reset_mask`` resets every sub-env.
+
+    Raises:
+        ValueError: If a seed list or the mask does not have one entry per sub-env.
+    """
+    if seed is None:
+        seeds: list[int | None] = [None] * num_envs
+    elif isinstance(seed, int):
+        seeds = [seed + i for i in range(num_envs)]
+    else:
+        seeds = list(seed)
+        if len(seeds) != num_envs:
+            raise ValueError(
+                f"seed as a list needs one seed per sub-env ({num_envs}), got {len(seeds)}"
+            )
+    options = dict(options or {})
+    mask = options.pop("reset_mask", None)
+    if mask is None:
+        mask = np.ones(num_envs, dtype=bool)
+    elif not (
+        isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (num_envs,)
+    ):
+        raise ValueError(f"options['reset_mask'] must be a bool array of shape ({num_envs},)")
+    return seeds, mask, options
+
+
 #: Solvers whose batch solve is vectorised over the batch (recon._greedy).
 BATCHED_SOLVERS = ("omp", "ols")
 
@@ -231,23 +263,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
         """Reset every sub-env (or those in ``options["reset_mask"]``) and acquire once each."""
-        n = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * n
-        elif isinstance(seed, int):
-            seeds = [seed + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(
-                    f"seed as a list needs one seed per sub-env ({n}), got {len(seeds)}"
-                )
-        options = dict(options or {})
-        mask = options.pop("reset_mask", None)
-        if mask is None:
-            mask = np.ones(n, dtype=bool)
-        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (n,)):
-            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},)")
+        seeds, mask, options = reset_arguments(seed, options, self.num_envs)
         idx = np.flatnonzero(mask)
         for i in idx:
             gym.Env.reset(self.envs[i], seed=seeds[i])

@@ -9,6 +9,7 @@ process, the others in worker processes, all at once. This is what
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing as mp
 import traceback
 from multiprocessing.connection import Connection
@@ -19,7 +20,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from sonar_env.envs.batched import BatchedSonarMappingEnv, VectorStep, check_actions
+from sonar_env.envs.batched import (
+    BatchedSonarMappingEnv,
+    VectorStep,
+    check_actions,
+    reset_arguments,
+)
 
 
 def make_batched(
@@ -162,25 +168,12 @@ class ShardedVectorEnv(VectorEnv):
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
         """Reset every sub-env (or those in ``options["reset_mask"]``), as the batched env."""
-        n = self.num_envs
-        if seed is not None and not isinstance(seed, int) and len(seed) != n:
-            raise ValueError(f"seed as a list needs one seed per sub-env ({n}), got {len(seed)}")
-        options = dict(options or {})
-        mask = options.pop("reset_mask", None)
-        if mask is not None and not (
-            isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (n,)
-        ):
-            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},)")
-        requests = []
-        for w in range(len(self._conns) + 1):
-            lo, hi = self._bounds[w], self._bounds[w + 1]
-            shard_seed = (
-                seed if seed is None else seed + lo if isinstance(seed, int) else seed[lo:hi]
-            )
-            shard_options = dict(options)
-            if mask is not None:
-                shard_options["reset_mask"] = mask[lo:hi]
-            requests.append({"seed": shard_seed, "options": shard_options})
+        # Checked and split here, so that every shard resets or none does.
+        seeds, mask, rest = reset_arguments(seed, options, self.num_envs)
+        requests: list[dict[str, Any]] = [
+            {"seed": seeds[lo:hi], "options": {**rest, "reset_mask": mask[lo:hi]}}
+            for lo, hi in itertools.pairwise(self._bounds)
+        ]
         results = self._run("reset", requests)
         return _concat([r[0] for r in results]), _concat([r[1] for r in results])
 
@@ -189,9 +182,10 @@ class ShardedVectorEnv(VectorEnv):
         # Checked here, before any shard steps: a shard refusing its slice would leave
         # the others a step ahead.
         actions = check_actions(actions, self.num_envs, self._local._discrete)
-        b = self._bounds
         try:
-            results = self._run("step", [actions[b[w] : b[w + 1]] for w in range(len(b) - 1)])
+            results = self._run(
+                "step", [actions[lo:hi] for lo, hi in itertools.pairwise(self._bounds)]
+            )
         except BaseException as error:
             self._broken = f"a step failed ({type(error).__name__}: {error})"
             raise
