@@ -90,7 +90,7 @@ def episode_strip(policy: str, seed: int, path: Path, max_frames: int = 6) -> No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from agents.evaluate import episode_seeds
+    from agents.seeding import episode_seeds
     from sonar_env.envs import ENV_ID, register_envs
     from sonar_env.robot import Action
 
@@ -159,13 +159,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policies",
         default="static,random,heuristic,nbv,ppo",
-        help="comma-separated policy names/paths",
+        help="comma-separated policy names or model paths (default: %(default)s)",
     )
-    parser.add_argument("--episodes", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=2026)
-    parser.add_argument("--out", type=Path, default=Path("runs/compare"))
-    parser.add_argument("--run", type=Path, help="a training run directory, for the learning curve")
-    parser.add_argument("--json", type=Path, help="also write the results here")
+    parser.add_argument(
+        "--episodes", type=int, default=200, help="episodes per policy (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=2026,
+        help="held-out scene seed, never a training seed (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/compare"),
+        help="folder for the table and plots (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--run", type=Path, help="a training run directory, for the learning curve (default: none)"
+    )
+    parser.add_argument(
+        "--json", type=Path, help="also write the results here (default: not written)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -16,9 +16,18 @@ from sonar_env.blas import single_thread_blas
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env demo`."""
-    parser.add_argument("--out", type=Path, default=Path("runs/demo"))
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--seed", type=int, default=2026)
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/demo"),
+        help="folder for the table and figures (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--episodes", type=int, default=100, help="episodes per policy (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=2026, help="held-out scene seed (default: %(default)s)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

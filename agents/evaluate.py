@@ -13,11 +13,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tqdm import tqdm
 
 from agents.baselines import BASELINES, Policy
+from agents.seeding import episode_seeds
 from sonar_env.blas import single_thread_blas
 from sonar_env.envs import ENV_ID, register_envs
+from sonar_env.progress import progress_bar
 
 #: The shipped PPO policy (`--policy ppo`).
 SHIPPED_PPO = Path(__file__).parent / "policies" / "ppo_sonar.zip"
@@ -42,7 +43,7 @@ class SB3Policy(Policy):
     """A trained stable-baselines3 model, acting deterministically."""
 
     def __init__(self, path: str | Path) -> None:
-        from agents.train import load_model
+        from agents.models import load_model
 
         self.path = Path(path)
         self.model = load_model(self.path)
@@ -67,45 +68,40 @@ def make_policy(name: str) -> Policy:
     return SB3Policy(path)
 
 
-def episode_seeds(seed: int, episodes: int) -> list[int]:
-    """Per-episode reset seeds drawn from ``seed``.
-
-    Training seeds its envs with small integers (``seed + rank``); evaluation seeds come
-    from a SeedSequence spawned with a distinct key, so held-out scenes never repeat them.
-    """
-    ss = np.random.SeedSequence([seed, 0x5EA1])
-    return [int(s) for s in ss.generate_state(episodes, dtype=np.uint32)]
-
-
 def run_episodes(
     policy: Policy,
     episodes: int,
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
     progress: bool = True,
+    reset_options: dict[str, Any] | None = None,
 ) -> list[EpisodeResult]:
-    """Run ``episodes`` episodes of ``policy`` on scenes drawn from ``seed``."""
+    """Run ``episodes`` episodes of ``policy`` on scenes drawn from ``seed``.
+
+    ``reset_options`` go to every ``env.reset`` (a replay starts where the recording did).
+    """
     register_envs()
     env = gym.make(ENV_ID, **(env_kwargs or {}))
     results = []
     try:
-        for ep_seed in tqdm(
-            episode_seeds(seed, episodes), desc=policy.name, disable=not progress, leave=False
+        for ep_seed in progress_bar(
+            episode_seeds(seed, episodes), desc=policy.name, enabled=progress
         ):
-            obs, info = env.reset(seed=ep_seed)
+            obs, info = env.reset(seed=ep_seed, options=reset_options)
             policy.reset(env.unwrapped, np.random.default_rng(ep_seed))  # type: ignore[arg-type]
             total, steps, done = 0.0, 0, False
             while not done:
                 obs, reward, terminated, truncated, info = env.step(policy(obs))
                 total, steps, done = total + float(reward), steps + 1, terminated or truncated
+            # A replayed recording has no ground truth: its info holds no scores (zeros).
             results.append(
                 EpisodeResult(
-                    info["n_obstacles"],
-                    info["resolved"],
-                    info["shadowed_at_start"],
-                    info["shadowed_resolved"],
-                    info["false_positives"],
-                    bool(info["exact_map"]),
+                    info.get("n_obstacles", 0),
+                    info.get("resolved", 0),
+                    info.get("shadowed_at_start", 0),
+                    info.get("shadowed_resolved", 0),
+                    info.get("false_positives", 0),
+                    bool(info.get("exact_map", False)),
                     info["moves"],
                     steps,
                     total,
@@ -149,17 +145,22 @@ def evaluate(
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
     progress: bool = True,
+    reset_options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` and return the JSON-ready summary."""
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
     pol = make_policy(policy)
-    results = run_episodes(pol, episodes, seed, env_kwargs, progress)
+    results = run_episodes(pol, episodes, seed, env_kwargs, progress, reset_options)
     return {
         "policy": policy,
         "seed": seed,
         "env": ENV_ID,
-        "env_kwargs": env_kwargs or {},
+        # A backend object (a replay) is named, not serialised.
+        "env_kwargs": {
+            k: v if isinstance(v, (str, int, float, bool, type(None))) else repr(v)
+            for k, v in (env_kwargs or {}).items()
+        },
         **summarise(results),
         "per_episode": [asdict(r) for r in results],
     }
@@ -170,20 +171,52 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policy",
         required=True,
-        help="static, random, heuristic, nbv, ppo (shipped) or a model path",
+        help="static, random, heuristic, nbv, ppo (the shipped model) or a model path (required)",
     )
-    parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument(
-        "--seed", type=int, default=2026, help="held-out scene seed (never a training seed)"
+        "--episodes", type=int, default=200, help="episodes to run (default: %(default)s)"
     )
-    parser.add_argument("--json", type=Path, help="write the summary here")
-    parser.add_argument("--difficulty", default="medium", choices=["easy", "medium", "hard"])
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=2026,
+        help="held-out scene seed, never a training seed (default: %(default)s)",
+    )
+    parser.add_argument("--json", type=Path, help="write the summary here (default: not written)")
+    parser.add_argument(
+        "--difficulty",
+        default="medium",
+        choices=["easy", "medium", "hard"],
+        help="scenario difficulty (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--backend",
+        default="sim",
+        help="sim (the simulator) or replay:RUN.h5 (a `sonar-env record` recording, replayed "
+        "in order; run the recorded policy, episodes and seed) (default: %(default)s)",
+    )
+    from agents.evaluate_v1 import add_v1_arguments
+
+    add_v1_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run `sonar-env evaluate`."""
     single_thread_blas()
-    out = evaluate(args.policy, args.episodes, args.seed, {"difficulty": args.difficulty})
+    if args.env == "v1":
+        from agents.evaluate_v1 import run_v1
+
+        return run_v1(args)
+    env_kwargs: dict[str, Any] = {"difficulty": args.difficulty}
+    reset_options = None
+    if args.backend.startswith("replay:"):
+        from sonar_env.backends.replay import replay_env_kwargs
+
+        replay_kwargs, reset_options = replay_env_kwargs(args.backend[len("replay:") :])
+        env_kwargs.update(replay_kwargs)
+    elif args.backend != "sim":
+        raise ValueError(f"--backend must be 'sim' or 'replay:RUN.h5', got {args.backend!r}")
+    out = evaluate(args.policy, args.episodes, args.seed, env_kwargs, reset_options=reset_options)
     keys = [
         "episodes",
         "shadowed_resolved_rate",

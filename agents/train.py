@@ -16,8 +16,10 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from agents.evaluate import episode_seeds
+from agents.models import load_model
+from agents.seeding import episode_seeds
 from sonar_env.blas import single_thread_blas
+from sonar_env.progress import progress_bar, progress_enabled
 
 #: Algorithms by name, one dict (SB3's ``policy_aliases`` style).
 ALGORITHMS = ("ppo", "dqn")
@@ -72,6 +74,26 @@ def _held_out_eval_callback() -> Any:
     return HeldOutEvalCallback
 
 
+def _progress_callback(total: int) -> Any:
+    """A plain tqdm bar of timesteps (SB3's own needs rich), off when stderr is no terminal."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class ProgressCallback(BaseCallback):
+        """Advances one bar by the vector env's width at every step."""
+
+        def _on_training_start(self) -> None:
+            self.bar = progress_bar(total=total, desc="training", leave=True)
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.training_env.num_envs)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    return ProgressCallback()
+
+
 def build_model(algo: str, env: Any, cfg: dict[str, Any], out: Path, seed: int) -> Any:
     """A fresh SB3 model for ``algo`` with the config's hyper-parameters."""
     from stable_baselines3 import DQN, PPO
@@ -95,30 +117,6 @@ def build_model(algo: str, env: Any, cfg: dict[str, Any], out: Path, seed: int) 
         device="cpu",
         **cfg.get("hyperparameters", {}),
     )
-
-
-def model_algo(path: Path) -> str:
-    """The algorithm of a saved SB3 model: from its ``.json`` beside it, else from the zip."""
-    meta = path.with_suffix(".json")
-    if meta.exists():
-        return str(json.loads(meta.read_text()).get("algo", "ppo"))
-    import zipfile
-
-    try:
-        with zipfile.ZipFile(path) as z:
-            data = z.read("data").decode()
-    except (OSError, KeyError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path} is not a stable-baselines3 model file: {exc}") from None
-    # The policy class is serialised with its module path (stable_baselines3.dqn.policies).
-    return "dqn" if "stable_baselines3.dqn" in data else "ppo"
-
-
-def load_model(path: Path, env: Any = None) -> Any:
-    """Load a saved SB3 model (PPO or DQN, told apart by :func:`model_algo`)."""
-    from stable_baselines3 import DQN, PPO
-
-    cls: type[PPO] | type[DQN] = DQN if model_algo(path) == "dqn" else PPO
-    return cls.load(path, env=env, device="cpu")
 
 
 def latest_checkpoint(out: Path) -> Path | None:
@@ -199,10 +197,12 @@ def train(
             f"--resume: the checkpoint is at {model.num_timesteps} steps, already >= --timesteps "
             f"{timesteps}; ask for a larger total"
         )
+    if progress_enabled(progress):
+        callbacks.callbacks.append(_progress_callback(remaining))
     model.learn(
         total_timesteps=remaining,
         callback=callbacks,
-        progress_bar=progress,
+        progress_bar=False,
         reset_num_timesteps=not resume,
         tb_log_name=algo,
     )
@@ -233,27 +233,97 @@ def train(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env train`."""
-    parser.add_argument("--algo", choices=ALGORITHMS, default="ppo")
+    parser.add_argument(
+        "--algo",
+        choices=[*ALGORITHMS, "rllib-ppo"],
+        default="ppo",
+        help="algorithm; rllib-ppo: RLlib's PPO on the v1 env, needs .[ray] (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--env",
+        choices=["v0", "v1"],
+        default="v0",
+        help="v0: SonarMapping-v0; v1: SonarMapping-v1, one --task (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--task", default="cluster", help="v1 task: cluster, multi or room (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--reward",
+        choices=["shadow", "infogain"],
+        help="v1 reward (default: the config's, shadow)",
+    )
+    parser.add_argument(
+        "--workers", type=int, help="v1: processes of the batched env (default: the config's)"
+    )
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        help="rllib-ppo: Ray cluster address, e.g. auto (default: a local Ray on this machine)",
+    )
+    parser.add_argument(
+        "--iterations", type=int, default=10, help="rllib-ppo: training iterations (default: 10)"
+    )
     parser.add_argument(
         "--timesteps", type=int, help="total environment steps (default: the config's)"
     )
     parser.add_argument("--n-envs", type=int, help="parallel envs (default: the config's)")
     parser.add_argument(
-        "--out", type=Path, required=True, help="run directory (model, checkpoints, logs)"
+        "--out",
+        type=Path,
+        required=True,
+        help="run directory for the model, checkpoints and logs (required)",
     )
     parser.add_argument(
         "--config", type=Path, help="TOML hyper-parameters (default: agents/configs/ALGO.toml)"
     )
-    parser.add_argument("--seed", type=int, help="override the config's seed")
     parser.add_argument(
-        "--resume", action="store_true", help="continue from the newest checkpoint in --out"
+        "--seed", type=int, help="override the config's seed (default: the config's)"
     )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from the newest checkpoint in --out (default: off)",
+    )
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (default: a bar when stderr is a terminal)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     """Run `sonar-env train`."""
     single_thread_blas()
+    if args.algo == "rllib-ppo":
+        from agents.distributed import train_rllib
+
+        record = train_rllib(
+            args.task,
+            args.out,
+            args.reward or "shadow",
+            args.iterations,
+            args.ray_address,
+            0 if args.seed is None else args.seed,
+        )
+        print(f"saved {record['checkpoint']}")
+        return 0
+    if args.env == "v1":
+        from agents.train_v1 import train_v1
+
+        path = train_v1(
+            args.task,
+            args.out,
+            args.reward,
+            args.timesteps,
+            args.n_envs,
+            args.config,
+            args.seed,
+            args.workers,
+            not args.no_progress,
+        )
+        print(f"saved {path}")
+        return 0
     path = train(
         args.algo,
         args.timesteps,

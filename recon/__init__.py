@@ -3,6 +3,8 @@
 Pure numpy/scipy: nothing here knows about Gymnasium or the simulator.
 """
 
+from importlib import metadata as _metadata
+
 from recon.analytic import analytic_signal
 from recon.baseband import to_baseband
 from recon.fista import fista, soft_threshold
@@ -23,6 +25,11 @@ from recon.reconstruction import Reconstruction
 from recon.sensing import FORMAT_VERSION, SensingMatrix
 from recon.tikhonov import LCurve, gcv, lcurve, tikhonov
 
+try:  # the installed distribution's version, one number for recon, sonar_env and agents
+    __version__ = _metadata.version("sonar-env")
+except _metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
+
 __all__ = [
     "FORMAT_VERSION",
     "LCurve",
@@ -31,6 +38,7 @@ __all__ = [
     "Reconstruction",
     "RoiGrid",
     "SensingMatrix",
+    "__version__",
     "analytic_signal",
     "euclidean_error",
     "exact_reconstruction",

@@ -52,7 +52,8 @@ class GramModel:
         zero = np.flatnonzero(norms == 0)
         if zero.size:
             raise ValueError(
-                f"H has zero columns {zero.tolist()}: remove them (a cell H cannot see)"
+                f"H has {zero.size} zero columns (first {zero[:5].tolist()}): cells H cannot "
+                "see; shrink the ROI to what the rig hears, or drop those columns"
             )
         Hn = H / norms
         self.norms = norms

@@ -308,16 +308,16 @@ def run_benchmark(repeats: int = 5, min_time: float = 0.5) -> dict[str, Any]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the benchmark's options to its subcommand parser."""
     parser.add_argument(
-        "--json", type=Path, required=True, metavar="PATH", help="write results here"
+        "--json", type=Path, required=True, metavar="PATH", help="write results here (required)"
     )
     # Best of 5 rather than 3: on a shared 2-core machine a neighbour's burst can slow a
     # threaded BLAS call tenfold, and the best repeat is the one that measures our code.
-    parser.add_argument("--repeats", type=int, default=5, help="best-of-N repeats (default 5)")
+    parser.add_argument("--repeats", type=int, default=5, help="best-of-N repeats (default: 5)")
     parser.add_argument(
         "--min-time",
         type=float,
         default=0.5,
-        help="seconds per repeat of each measurement (default 0.5)",
+        help="seconds per repeat of each measurement (default: 0.5)",
     )
 
 

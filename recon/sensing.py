@@ -6,6 +6,7 @@ import json
 import os
 import tempfile
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -17,6 +18,7 @@ from recon.analytic import analytic_signal
 from recon.baseband import baseband_unchecked, to_baseband
 from recon.gated import GatedTransform
 from recon.grid import RoiGrid
+from recon.retiming import retime_channels, speed_of_sound_dry
 
 Provenance = Literal["model", "simulated-calibration", "measured"]
 Representation = Literal["raw", "analytic", "baseband"]
@@ -26,6 +28,10 @@ FORMAT_VERSION = 1
 _FORMAT_NAME = "sonar-env/sensing-matrix"
 _PROVENANCES = ("model", "simulated-calibration", "measured")
 _REPRESENTATIONS = ("raw", "analytic", "baseband")
+#: File suffixes saved as HDF5 (anything else is npz).
+HDF5_SUFFIXES = (".h5", ".hdf5")
+#: The first eight bytes of every HDF5 file.
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 @dataclass(frozen=True, eq=False)
@@ -265,8 +271,10 @@ class SensingMatrix:
         """
         norms = np.linalg.norm(self.H, axis=0)
         if np.any(norms == 0):
+            zero = np.flatnonzero(norms == 0)
             raise ValueError(
-                f"H has zero columns {np.flatnonzero(norms == 0).tolist()}; cannot normalise"
+                f"H has {zero.size} zero columns (first {zero[:5].tolist()}), which cannot be "
+                "normalised: shrink the ROI to cells the rig hears"
             )
         return replace(self, H=self.H / norms), norms
 
@@ -290,13 +298,16 @@ class SensingMatrix:
         }
 
     def save(self, path: str | os.PathLike[str], overwrite: bool = False) -> Path:
-        """Write H and its metadata to an ``.npz`` file, atomically.
+        """Write H and its metadata to an ``.npz`` or HDF5 (``.h5``, ``.hdf5``) file, atomically.
 
         The file is written to a temporary name in the same folder, flushed to disk, then
-        renamed over ``path``, so a crash never leaves a half-written calibration.
+        renamed over ``path``, so a crash never leaves a half-written calibration. An HDF5
+        file holds the dataset ``H`` and the JSON metadata as the root attribute
+        ``metadata`` (h5py is imported only for it).
 
         Args:
-            path: Destination file (conventionally ``*.npz``).
+            path: Destination file; its suffix picks the format (``.h5``/``.hdf5``: HDF5,
+                anything else: npz).
             overwrite: Replace an existing file; without it an existing file is kept.
 
         Returns:
@@ -311,15 +322,69 @@ class SensingMatrix:
         p.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
         try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, H=self.H, metadata=np.array(json.dumps(self.metadata())))
-                fh.flush()
-                os.fsync(fh.fileno())
+            if p.suffix.lower() in HDF5_SUFFIXES:
+                os.close(fd)
+                self._write_hdf5(tmp)
+            else:
+                with os.fdopen(fd, "wb") as fh:
+                    np.savez(fh, H=self.H, metadata=np.array(json.dumps(self.metadata())))
+                    fh.flush()
+                    os.fsync(fh.fileno())
             os.replace(tmp, p)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
         return p
+
+    def _write_hdf5(self, path: str) -> None:
+        h5py = _import_h5py()
+        with h5py.File(path, "w") as f:
+            f.attrs["format"] = _FORMAT_NAME
+            f.attrs["metadata"] = json.dumps(self.metadata())
+            f.create_dataset("H", data=self.H)
+        with open(path, "rb+") as fh:
+            os.fsync(fh.fileno())
+
+    def retimed(
+        self,
+        temperature_c: float,
+        *,
+        speed_of_sound: Callable[[float], float] | None = None,
+        emission_time_s: float = 0.0,
+    ) -> SensingMatrix:
+        """H re-timed for air at ``temperature_c``: every delay scaled by c(T_old) / c(T_new).
+
+        Each channel of each column is resampled (windowed sinc, :mod:`recon.retiming`) on
+        a time axis scaled about the emission time, so a pole's echo moves to where the
+        warmer or colder air puts it. Amplitudes (absorption changes by ~2% per metre and
+        10 C) are left as they are.
+
+        Args:
+            temperature_c: The air temperature to re-time for, deg C.
+            speed_of_sound: c(T) in m/s; default the dry-air ideal gas
+                (:func:`recon.retiming.speed_of_sound_dry`). Pass the simulator's humid-air
+                formula (``sonar_env.acoustics.medium.speed_of_sound``) to match its model.
+            emission_time_s: Time of the emission in the record (delay zero), seconds.
+
+        Returns:
+            A new SensingMatrix with the same representation, shape and provenance, and
+            ``temperature_c`` set.
+
+        Raises:
+            ValueError: For a baseband H (re-time the raw H, then call :meth:`baseband`),
+                or a temperature that is not a finite number.
+        """
+        if self.representation == "baseband":
+            raise ValueError(
+                "retimed() needs a raw or analytic H: re-time the raw H, then call baseband()"
+            )
+        if not np.isfinite(temperature_c):
+            raise ValueError(f"temperature_c must be a finite number, got {temperature_c}")
+        c = speed_of_sound or speed_of_sound_dry
+        scale = c(float(temperature_c)) / c(self.temperature_c)
+        origin = float(emission_time_s) * self.sample_rate
+        H = retime_channels(self.H, self.n_samples, scale, origin)
+        return replace(self, H=H, temperature_c=float(temperature_c))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SensingMatrix:
@@ -333,6 +398,11 @@ class SensingMatrix:
         p = Path(path)
         if not p.exists():
             raise FileNotFoundError(f"no sensing-matrix file at {p}")
+        with open(p, "rb") as fh:
+            magic = fh.read(len(HDF5_SIGNATURE))
+        if magic == HDF5_SIGNATURE:
+            H, meta_text = _read_hdf5(p)
+            return cls._from_contents(p, H, meta_text)
         if not zipfile.is_zipfile(p):  # else np.load would try to read it as a pickle
             raise ValueError(
                 f"{p} is not a readable sensing-matrix file (truncated or corrupt: not an npz "
@@ -353,6 +423,11 @@ class SensingMatrix:
                 f"{p} is not a readable sensing-matrix file (truncated or corrupt: {exc}); "
                 "re-save it from its source (model, simulation or calibration run)"
             ) from exc
+        return cls._from_contents(p, H, meta_text)
+
+    @classmethod
+    def _from_contents(cls, p: Path, H: NDArray, meta_text: str) -> SensingMatrix:
+        """Check a file's H against its JSON metadata and build the SensingMatrix."""
         try:
             meta = json.loads(meta_text)
         except json.JSONDecodeError as exc:
@@ -400,3 +475,45 @@ class SensingMatrix:
             ) from exc
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{p}: metadata is inconsistent: {exc}") from exc
+
+
+def _import_h5py() -> Any:
+    try:
+        import h5py
+    except ImportError as exc:  # pragma: no cover (h5py is a dependency)
+        raise ImportError(
+            "HDF5 sensing-matrix files need h5py: pip install h5py (or pip install sonar-env)"
+        ) from exc
+    return h5py
+
+
+def _read_hdf5(p: Path) -> tuple[NDArray, str]:
+    """``(H, metadata JSON)`` of an HDF5 sensing-matrix file, opened read-only."""
+    h5py = _import_h5py()
+    try:
+        with h5py.File(p, "r") as f:
+            if "H" not in f:
+                calib = f.get("calibration")
+                if calib is not None and "column_done" in calib:
+                    done = int(np.count_nonzero(calib["column_done"][()]))
+                    raise ValueError(
+                        f"{p} is an unfinished calibration ({done} of "
+                        f"{calib['column_done'].shape[0]} columns measured): finish it with "
+                        "`sonar-env calibrate ... --out FILE --resume`"
+                    )
+                raise ValueError(
+                    f"{p} is an HDF5 file without a dataset 'H': it was not written by "
+                    "SensingMatrix.save or `sonar-env calibrate`"
+                )
+            meta_text = f.attrs.get("metadata")
+            if meta_text is None:
+                raise ValueError(f"{p}: the HDF5 file has no 'metadata' attribute beside H")
+            H = f["H"][()]
+    except OSError as exc:
+        raise ValueError(
+            f"{p} is not a readable sensing-matrix file (truncated or corrupt HDF5: {exc}); "
+            "re-save it from its source (model, simulation or calibration run)"
+        ) from exc
+    if isinstance(meta_text, bytes):
+        meta_text = meta_text.decode()
+    return np.asarray(H), str(meta_text)

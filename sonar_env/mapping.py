@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -263,6 +264,42 @@ class OccupancyMap:
     def occupied_points(self) -> NDArray[np.float64]:
         """World centres of the occupied cells, shape (k, 2)."""
         return self._centers[self.occupied.reshape(-1)]
+
+    def to_occupancy_grid(self, frame_id: str = "map", stamp: float = 0.0) -> dict[str, Any]:
+        """The map as the fields of a ROS ``nav_msgs/OccupancyGrid``.
+
+        The layout is ROS's (REP 103, ``nav_msgs/MapMetaData``): cell ``(ix, iy)`` is
+        ``data[iy * width + ix]``, row-major from the origin, x along a row; the origin is
+        the world pose of cell (0, 0)'s outer corner. Values are occupancy probability in
+        percent, 0..100, and -1 for cells no reading has covered.
+
+        Args:
+            frame_id: The header's frame (``map`` by default).
+            stamp: The header's time stamp, seconds.
+
+        Returns:
+            ``{"frame_id", "stamp", "resolution", "width", "height", "origin", "data"}``:
+            resolution in m/cell, width and height in cells, origin a
+            ``geometry_msgs/Pose`` as nested dicts (``position`` x, y, z and
+            ``orientation`` x, y, z, w), data an int8 array of ``width * height``.
+        """
+        ny, nx = self.world.shape
+        percent = np.rint(100.0 * self.probability).astype(np.int8)
+        percent[self.views == 0] = -1
+        x0, y0 = self.world.origin
+        return {
+            "frame_id": frame_id,
+            "stamp": float(stamp),
+            "resolution": float(self.world.resolution),
+            "width": nx,
+            "height": ny,
+            "origin": {
+                "position": {"x": float(x0), "y": float(y0), "z": 0.0},
+                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+            },
+            # (ny, nx) with row iy along world y is already ROS's row-major order.
+            "data": percent.reshape(-1),
+        }
 
 
 @dataclass(frozen=True)

@@ -158,3 +158,59 @@ def motion_cost(before: Pose, after: Pose, turn_weight: float = 0.1) -> float:
     """Metres travelled plus ``turn_weight`` metres per radian turned."""
     d = math.hypot(after.x - before.x, after.y - before.y)
     return d + turn_weight * abs(wrap_angle(after.heading - before.heading))
+
+
+class ActionV1(IntEnum):
+    """The discrete action set of SonarMapping-v1. Every action but STOP ends with an acquisition.
+
+    The three orbit pairs pivot about points 0.45, 0.60 and 0.75 m ahead: the agent picks the
+    one that matches the range of what it found, so no action encodes where obstacles are.
+    """
+
+    STOP = 0
+    ACQUIRE = 1
+    FORWARD = 2
+    BACKWARD = 3
+    LEFT = 4
+    RIGHT = 5
+    TURN_LEFT = 6
+    TURN_RIGHT = 7
+    ORBIT_LEFT_NEAR = 8
+    ORBIT_RIGHT_NEAR = 9
+    ORBIT_LEFT_MID = 10
+    ORBIT_RIGHT_MID = 11
+    ORBIT_LEFT_FAR = 12
+    ORBIT_RIGHT_FAR = 13
+
+
+#: v1 step sizes: translation (m), turn (rad), orbit angle (rad) and the orbit pivots (m).
+V1_STEP = 0.10
+V1_TURN = math.radians(15.0)
+V1_ORBIT = math.radians(15.0)
+V1_PIVOTS = (0.45, 0.60, 0.75)
+
+_V1_MOVES: dict[int, tuple[float, float, float]] = {
+    ActionV1.FORWARD: (V1_STEP, 0.0, 0.0),
+    ActionV1.BACKWARD: (-V1_STEP, 0.0, 0.0),
+    ActionV1.LEFT: (0.0, V1_STEP, 0.0),
+    ActionV1.RIGHT: (0.0, -V1_STEP, 0.0),
+    ActionV1.TURN_LEFT: (0.0, 0.0, V1_TURN),
+    ActionV1.TURN_RIGHT: (0.0, 0.0, -V1_TURN),
+}
+
+
+def target_v1(pose: Pose, action: int) -> Pose:
+    """The pose a v1 discrete action commands from ``pose``.
+
+    Raises:
+        ValueError: If ``action`` is not an :class:`ActionV1`.
+    """
+    a = int(action)
+    if not 0 <= a < len(ActionV1):
+        raise ValueError(f"a v1 action is an integer in [0, {len(ActionV1) - 1}], got {action!r}")
+    if a <= ActionV1.ACQUIRE:
+        return pose
+    if a in _V1_MOVES:
+        return pose.compose(*_V1_MOVES[a])
+    k = a - ActionV1.ORBIT_LEFT_NEAR
+    return orbit(pose, V1_ORBIT if k % 2 == 0 else -V1_ORBIT, V1_PIVOTS[k // 2])

@@ -103,6 +103,42 @@ class Scenario:
     shadowed: NDArray[np.bool_] | None = None
 
 
+def check_scene(scene: Scene, arena: tuple[float, float, float, float]) -> None:
+    """Refuse a scene the simulator would accept but no one can have meant.
+
+    A pole outside the arena is never seen and never reachable; two poles at one spot, or
+    overlapping, are one solid the echo model treats as two reflectors.
+
+    Args:
+        scene: The scene a user passed (``reset(options={"scene": ...})``).
+        arena: (x0, y0, width, height) of the arena, metres.
+
+    Raises:
+        ValueError: Naming the pole and the fix.
+    """
+    x0, y0, w, h = arena
+    for i, c in enumerate(scene.cylinders):
+        if not (
+            x0 + c.radius <= c.x <= x0 + w - c.radius and y0 + c.radius <= c.y <= y0 + h - c.radius
+        ):
+            raise ValueError(
+                f"pole {i} at ({c.x:g}, {c.y:g}) m is not inside the arena "
+                f"x in [{x0:g}, {x0 + w:g}], y in [{y0:g}, {y0 + h:g}] m: move it inside "
+                "(the whole pole, radius included), or pick a larger geometry"
+            )
+    centres, radii = scene.centers, scene.radii
+    for i in range(len(scene)):
+        for j in range(i + 1, len(scene)):
+            gap = math.dist(centres[i], centres[j]) - radii[i] - radii[j]
+            if gap < 0:
+                what = "at the same spot" if gap <= -radii[i] - radii[j] + 1e-9 else "overlapping"
+                raise ValueError(
+                    f"poles {i} and {j} are {what} ({centres[i, 0]:g}, {centres[i, 1]:g}) and "
+                    f"({centres[j, 0]:g}, {centres[j, 1]:g}) m, {-100 * gap:.2f} cm inside each "
+                    "other: remove the duplicate, or move them at least a diameter apart"
+                )
+
+
 class ScenarioGenerator:
     """Draws scenarios from a seeded generator; the same generator state gives the same scene."""
 

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from recon import RoiGrid, SensingMatrix
-from sonar_env.acoustics import Medium, Rig
+from sonar_env.acoustics import Medium, PhysicsModel, Rig
 
 #: Decimation of the complex baseband: the burst's +-3 kHz band survives 25 kHz sampling,
 #: and m drops eightfold (BRIEF section 2, solver notes).
@@ -16,20 +16,26 @@ BASEBAND_DECIMATION = 8
 
 
 @lru_cache(maxsize=16)
-def default_sensing_matrix(roi: RoiGrid, rig: Rig, medium: Medium) -> SensingMatrix:
+def default_sensing_matrix(
+    roi: RoiGrid, rig: Rig, medium: Medium, physics: PhysicsModel | None = None
+) -> SensingMatrix:
     """Model H for ``roi``, turned into complex baseband for OMP-C; cached per process.
 
     Args:
         roi: The bar-frame grid.
         rig: The transducer bar.
         medium: The air (speed of sound sets the delays).
+        physics: The simulator's physics: the current model by default (match the
+            backend's); SonarMapping-v0 passes ``PhysicsModel.legacy()``, its H of record.
 
     Returns:
         The sensing matrix (representation "baseband").
     """
     from sonar_env.calibration import model_sensing_matrix
 
-    return model_sensing_matrix(roi, rig=rig, medium=medium).baseband(BASEBAND_DECIMATION)
+    model = physics if physics is not None else PhysicsModel()
+    H = model_sensing_matrix(roi, rig=rig, medium=medium, physics=model)
+    return H.baseband(BASEBAND_DECIMATION)
 
 
 @lru_cache(maxsize=16)

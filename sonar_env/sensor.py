@@ -133,6 +133,13 @@ class SonarSensor:
             acquisition: The capture.
             pose: The believed pose to tag the reading with (defaults to the capture's).
         """
+        if not isinstance(acquisition, Acquisition):
+            raise TypeError(
+                "reconstruct() takes an Acquisition (what a backend's acquire() returns), got "
+                f"{type(acquisition).__name__}: wrap raw echoes as "
+                "Acquisition(echoes, sample_rate=...)"
+            )
+        self._check_sample_rate(acquisition.sample_rate, "the capture")
         tag = pose if pose is not None else acquisition.pose
         if tag is None:
             raise ValueError("the capture carries no pose: pass pose= to reconstruct()")
@@ -167,10 +174,20 @@ class SonarSensor:
                 bit for bit.
         """
         samples = self._measure.samples
-        if keep_capture or samples is None:
+        if keep_capture or samples is None:  # reconstruct() checks the capture's sample rate
             return self.reconstruct(self.acquire(pose, rng), believed or pose)
+        self._check_sample_rate(getattr(self.backend, "sample_rate", None), "the backend")
         x = self.backend.acquire_samples(pose, samples, rng)
         return self._reading(self._measure.from_samples(x), believed or pose, None)
+
+    def _check_sample_rate(self, rate: float | None, what: str) -> None:
+        """Refuse samples taken at another rate than H's: every echo would sit elsewhere."""
+        expected = self.sensing_matrix.sample_rate
+        if rate is not None and abs(rate - expected) > 1e-9 * expected:
+            raise ValueError(
+                f"{what} is sampled at {rate:g} Hz but H at {expected:g} Hz: configure the "
+                "backend (or the rig) to H's rate, or calibrate an H at this rate"
+            )
 
     def _reading(self, g: NDArray[Any], pose: Pose, acquisition: Acquisition | None) -> Reading:
         rec = self._solve(g)

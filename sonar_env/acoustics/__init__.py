@@ -2,7 +2,8 @@
 
 from sonar_env.acoustics.directivity import piston_directivity
 from sonar_env.acoustics.medium import Medium, absorption_db_per_m, speed_of_sound
-from sonar_env.acoustics.pulse import pulse_table, two_way_pulse
+from sonar_env.acoustics.physics import PHYSICS_MODELS, PhysicsModel
+from sonar_env.acoustics.pulse import pulse_table, receive_band_filter, two_way_pulse
 from sonar_env.acoustics.rig import Rig
 from sonar_env.acoustics.shadowing import leg_transmission, strip_transmission
 from sonar_env.acoustics.simulator import (
@@ -13,13 +14,16 @@ from sonar_env.acoustics.simulator import (
     gaussian_noise,
     occlusion,
     occlusion_simulator,
+    receive_band_noise,
 )
 
 __all__ = [
+    "PHYSICS_MODELS",
     "SHADOW_THRESHOLD_DB",
     "EchoSimulator",
     "Medium",
     "Occlusion",
+    "PhysicsModel",
     "Rig",
     "absorption_db_per_m",
     "echoes",
@@ -29,6 +33,8 @@ __all__ = [
     "occlusion_simulator",
     "piston_directivity",
     "pulse_table",
+    "receive_band_filter",
+    "receive_band_noise",
     "speed_of_sound",
     "strip_transmission",
     "two_way_pulse",

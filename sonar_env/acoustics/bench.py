@@ -75,8 +75,10 @@ def benchmark(seconds: float = 3.0) -> dict[str, Any]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``sonar-env bench sim``."""
-    parser.add_argument("--json", type=Path, help="write the results here")
-    parser.add_argument("--seconds", type=float, default=3.0, help="timing budget (default 3 s)")
+    parser.add_argument("--json", type=Path, help="write the results here (default: not written)")
+    parser.add_argument(
+        "--seconds", type=float, default=3.0, help="timing budget, seconds (default: 3)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

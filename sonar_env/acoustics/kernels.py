@@ -109,6 +109,178 @@ def legs(
 
 
 @jit
+def piston(ka: float, dx: float, dy: float) -> float:  # pragma: no cover (compiled)
+    """Directivity of a +x-facing baffled piston toward the vector (dx, dy); 0 behind it."""
+    d = np.hypot(dx, dy)
+    if not (dx > 0.0 and d > 0.0):
+        return 0.0
+    x = max(abs(dy) / d * ka, 1e-8)
+    return j1(x) * 2.0 / x
+
+
+#: The reflection law is iterated until the surface normal moves less than this (radians):
+#: a ka = 17 piston's directivity then moves by under 1e-8 of itself (the point moves by
+#: ``a`` times it, the direction seen from the bar by ``a / r`` times that).
+SPECULAR_TOLERANCE = 1e-8
+#: Iterations allowed; those that converge take 3-15 (closer poles take more).
+SPECULAR_ITERATIONS = 40
+#: A step that turns the normal by more than this (about 60 deg) is a path with no stable
+#: specular point, one that grazes a pole or passes behind it: the iteration stops.
+SPECULAR_JUMP = 1.0
+
+
+@jit
+def _bisector(
+    ax: float, ay: float, bx: float, by: float, qx: float, qy: float
+) -> tuple[float, float, bool]:  # pragma: no cover (compiled)
+    """Unit bisector of the directions from q to a and to b; ``False`` when they are opposite."""
+    ux, uy = ax - qx, ay - qy
+    vx, vy = bx - qx, by - qy
+    du, dv = np.sqrt(ux * ux + uy * uy), np.sqrt(vx * vx + vy * vy)
+    if du == 0.0 or dv == 0.0:
+        return 0.0, 0.0, False
+    mx = ux / du + vx / dv
+    my = uy / du + vy / dv
+    mm = np.sqrt(mx * mx + my * my)
+    if mm < 1e-9:
+        return 0.0, 0.0, False
+    return mx / mm, my / mm, True
+
+
+@jit
+def specular_normal(
+    tx: float, ty: float, rx: float, ry: float, cx: float, cy: float, a: float
+) -> tuple[float, float]:  # pragma: no cover (compiled)
+    """The outward normal at the specular point of the path t -> circle (c, a) -> r.
+
+    The specular point ``c + a n`` is where the reflection law holds: ``n`` bisects the
+    directions from that point to ``t`` and to ``r`` (the path length is stationary
+    there). Fixed-point iteration from the bisector seen from the centre; each step
+    shrinks the error by about ``a / (2 range)``. A path with no stable specular point
+    (see ``SPECULAR_JUMP``) keeps the centre's bisector.
+    """
+    x0, y0, ok = _bisector(tx, ty, rx, ry, cx, cy)
+    if not ok:
+        return x0, y0
+    nx, ny = x0, y0
+    for _ in range(SPECULAR_ITERATIONS):
+        mx, my, ok = _bisector(tx, ty, rx, ry, cx + a * nx, cy + a * ny)
+        change = abs(mx - nx) + abs(my - ny)
+        if not ok or change > SPECULAR_JUMP:
+            break
+        nx, ny = mx, my
+        if change < SPECULAR_TOLERANCE:
+            return nx, ny
+    return x0, y0
+
+
+@jit
+def specular_directivity(
+    cx: NDArray[np.float64],
+    cy: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    ka: float,
+) -> NDArray[np.float64]:  # pragma: no cover (compiled)
+    """Two-way directivity of each first-order path, read at its specular point.
+
+    Args:
+        cx: Pole centres along the bar's x (K,).
+        cy: Pole centres along the bar's y (K,).
+        radii: Pole radii (K,).
+        px: Transducer positions along x (n,).
+        py: Transducer positions along y (n,).
+        ka: Wavenumber times aperture radius.
+
+    Returns:
+        ``D_tx(s) D_rx(s)``, shape (n, n, K), ``s`` the specular point of (tx, pole, rx);
+        0 where a transducer is inside the pole or the point is behind its face.
+    """
+    n, k_ = px.size, cx.size
+    out = np.empty((n, n, k_))
+    for k in range(k_):
+        for i in range(n):
+            inside_i = np.hypot(cx[k] - px[i], cy[k] - py[i]) <= radii[k]
+            for j in range(i, n):
+                inside_j = np.hypot(cx[k] - px[j], cy[k] - py[j]) <= radii[k]
+                g = 0.0
+                if not (inside_i or inside_j):
+                    nx, ny = specular_normal(px[i], py[i], px[j], py[j], cx[k], cy[k], radii[k])
+                    sx, sy = cx[k] + radii[k] * nx, cy[k] + radii[k] * ny
+                    g = piston(ka, sx - px[i], sy - py[i]) * piston(ka, sx - px[j], sy - py[j])
+                # Reciprocity: (j, i) has the same specular point.
+                out[i, j, k] = g
+                out[j, i, k] = g
+    return out
+
+
+@jit
+def second_order_directivity(
+    cx: NDArray[np.float64],
+    cy: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    ka: float,
+) -> NDArray[np.float64]:  # pragma: no cover (compiled)
+    """Two-way directivity of each second-order path tx -> pole k -> pole l -> rx.
+
+    The path's two specular points solve the reflection law at both poles at once (the
+    path length is stationary in both): alternate :func:`specular_normal`-style steps at k
+    (between tx and the point on l) and at l (between the point on k and rx), starting
+    from the bisectors seen from the centres. The transmitter's directivity is read at the
+    point on k, the receiver's at the point on l. A path with no stable pair of points (l
+    behind k, grazing; see ``SPECULAR_JUMP``) keeps the centres' bisectors: such paths are
+    near-forward bounces, the weakest of all (their ``a cos i`` is small).
+
+    Returns:
+        ``D_tx(s_k) D_rx(s_l)``, shape (n, n, K, K); 0 on the diagonal k == l and where a
+        transducer is inside the pole it faces.
+    """
+    n, k_ = px.size, cx.size
+    out = np.zeros((n, n, k_, k_))
+    for k in range(k_):
+        for m in range(k + 1, k_):
+            for i in range(n):
+                if np.hypot(cx[k] - px[i], cy[k] - py[i]) <= radii[k]:
+                    continue
+                for j in range(n):
+                    if np.hypot(cx[m] - px[j], cy[m] - py[j]) <= radii[m]:
+                        continue
+                    # Start: k's normal between tx and l's centre, l's between k's and rx.
+                    k0x, k0y, _ = _bisector(px[i], py[i], cx[m], cy[m], cx[k], cy[k])
+                    l0x, l0y, _ = _bisector(cx[k], cy[k], px[j], py[j], cx[m], cy[m])
+                    kx, ky, lx, ly = k0x, k0y, l0x, l0y
+                    converged = False
+                    for _ in range(SPECULAR_ITERATIONS):
+                        sx, sy = cx[m] + radii[m] * lx, cy[m] + radii[m] * ly
+                        nkx, nky, ok_k = _bisector(
+                            px[i], py[i], sx, sy, cx[k] + radii[k] * kx, cy[k] + radii[k] * ky
+                        )
+                        sx, sy = cx[k] + radii[k] * nkx, cy[k] + radii[k] * nky
+                        nlx, nly, ok_l = _bisector(
+                            sx, sy, px[j], py[j], cx[m] + radii[m] * lx, cy[m] + radii[m] * ly
+                        )
+                        change = abs(nkx - kx) + abs(nky - ky) + abs(nlx - lx) + abs(nly - ly)
+                        if not (ok_k and ok_l) or change > SPECULAR_JUMP:
+                            break
+                        kx, ky, lx, ly = nkx, nky, nlx, nly
+                        if change < SPECULAR_TOLERANCE:
+                            converged = True
+                            break
+                    if not converged:  # no stable pair of points: the centres' bisectors
+                        kx, ky, lx, ly = k0x, k0y, l0x, l0y
+                    skx, sky = cx[k] + radii[k] * kx, cy[k] + radii[k] * ky
+                    slx, sly = cx[m] + radii[m] * lx, cy[m] + radii[m] * ly
+                    g = piston(ka, skx - px[i], sky - py[i]) * piston(ka, slx - px[j], sly - py[j])
+                    # Reciprocity: rx -> l -> k -> tx has the same two points.
+                    out[i, j, k, m] = g
+                    out[j, i, m, k] = g
+    return out
+
+
+@jit
 def cylinder_paths(
     dist: NDArray[np.float64],
     ux: NDArray[np.float64],
@@ -118,6 +290,7 @@ def cylinder_paths(
     channel_amp: NDArray[np.float64],
     attenuation: float,
     c: float,
+    pair_gain: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # pragma: no cover (compiled)
     """First-order pole echoes: amplitude (counts) and delay (s) of each (tx, rx, pole).
 
@@ -125,11 +298,14 @@ def cylinder_paths(
         dist: Leg ranges (n, K).
         ux: Leg directions, x (n, K).
         uy: Leg directions, y (n, K).
-        gain: One-way leg gain, directivity times transmission (n, K).
+        gain: One-way leg gain (n, K): directivity times transmission in the centre model,
+            the transmission alone in the specular one.
         radii: Pole radii (K,).
         channel_amp: Source counts times channel gain (n, n).
         attenuation: Amplitude absorption, 1/m.
         c: Speed of sound, m/s.
+        pair_gain: The specular model's two-way directivity (n, n, K)
+            (:func:`specular_directivity`), multiplied in; empty in the centre model.
 
     Returns:
         ``amp, delay``, each (n, n, K), channel ``tx * n + rx``.
@@ -149,6 +325,8 @@ def cylinder_paths(
                 a = np.sqrt(rho / ((rho + r2) * r1 * total))
                 a *= np.exp(-attenuation * total)
                 a *= gain[i, k] * gain[j, k]
+                if pair_gain.size:
+                    a *= pair_gain[i, j, k]
                 amp[i, j, k] = a * channel_amp[i, j]
                 delay[i, j, k] = total / c
     return amp, delay
@@ -265,6 +443,78 @@ def unit_noise_array(
 
 
 @jit
+def band_noise(
+    size: int,
+    n_samples: int,
+    key: np.uint64,
+    normal: NDArray[np.float32],
+    band: NDArray[np.float64],
+    warmup: int,
+    top: int,
+) -> NDArray[np.float32]:  # pragma: no cover (compiled)
+    """Receive-band noise of a capture's first ``top`` samples of every channel, float32.
+
+    Channel ``c`` is the recursion ``y[t] = a1 y[t-1] + a2 y[t-2] + b0 w[t] + b1 w[t-1]``
+    run from rest at ``t = -warmup`` (:func:`~sonar_env.acoustics.pulse.
+    receive_band_filter`), ``w(c, t)`` the unit white noise of the capture's stream at
+    index ``c * (n_samples + warmup) + t + warmup``. A sample's value is the same
+    arithmetic however far the channels are run, so a gated capture's noise (``top`` its
+    latest sample in any channel, plus one) is the whole capture's, bit for bit.
+
+    Args:
+        size: Samples in the capture (channels times ``n_samples``).
+        n_samples: Samples per channel.
+        key: The capture's noise key.
+        normal: The inverse-CDF noise table (see :func:`unit_noise`).
+        band: ``(b0, b1, a1, a2)``, with ``b0, b1`` carrying the noise's rms.
+        warmup: Samples the recursion runs before sample 0.
+        top: Samples per channel to produce (at most ``n_samples``).
+
+    Returns:
+        The noise laid out as the capture (flat index ``c * n_samples + n``), set for
+        ``n < top`` only.
+    """
+    n_ch = size // n_samples
+    top = min(max(top, 0), n_samples)
+    steps = top + warmup
+    ext = n_samples + warmup
+    # Time-major (steps, channels): the recursion's inner loop runs over the channels,
+    # independent lanes that vectorise.
+    white = np.empty((steps, n_ch), np.float32)
+    for c in range(n_ch):
+        group, word = -1, np.uint64(0)
+        for t in range(steps):
+            e = c * ext + t
+            if e >> 2 != group:
+                group = e >> 2
+                word = noise_word(key, group)
+            white[t, c] = unit_noise(normal, word, key, e)
+    b0, b1, a1, a2 = band[0], band[1], band[2], band[3]
+    y = np.empty((steps, n_ch), np.float32)
+    y1 = np.zeros(n_ch)
+    y2 = np.zeros(n_ch)
+    w1 = np.zeros(n_ch)
+    for t in range(steps):
+        w = white[t]
+        yt = y[t]
+        for c in range(n_ch):
+            x = np.float64(w[c])
+            v = a1 * y1[c] + a2 * y2[c] + b0 * x + b1 * w1[c]
+            y2[c] = y1[c]
+            y1[c] = v
+            w1[c] = x
+            yt[c] = v
+    # Into the capture's layout by rows (storing a step's 16 channels straight into it
+    # puts them 4 KB apart, in one cache set).
+    noise = np.empty(size, np.float32)
+    for c in range(n_ch):
+        row = noise[c * n_samples : c * n_samples + top]
+        for t in range(top):
+            row[t] = y[t + warmup, c]
+    return noise
+
+
+@jit
 def digitize(
     out: NDArray[np.float64],
     echoes: NDArray[np.float64],
@@ -276,13 +526,18 @@ def digitize(
     sigma: float,
     lo: float,
     hi: float,
+    band: NDArray[np.float64],
+    warmup: int,
+    top: int,
+    n_samples: int,
 ) -> int:  # pragma: no cover (compiled)
     """The rig and the ADC: ``out[i]`` is flat sample ``samples[i]`` of the capture.
 
     Background, noise, rounding to whole counts (half to even) and clipping to the ADC's
-    range; the noise is float32, ``unit_noise(...) * sigma`` at flat sample
-    ``k``, as :func:`~sonar_env.acoustics.simulator.gaussian_noise` makes it, and is
-    computed for the kept samples only.
+    range; the noise is float32, computed for the kept samples only: white,
+    ``unit_noise(...) * sigma`` at flat sample ``k`` as
+    :func:`~sonar_env.acoustics.simulator.gaussian_noise` makes it, or, when ``band`` is
+    not empty, the receive-band noise of :func:`band_noise` (``band`` carries ``sigma``).
 
     Args:
         out: Output, (len(samples),); may be ``echoes`` itself when ``samples`` is every
@@ -297,6 +552,10 @@ def digitize(
         sigma: Noise standard deviation, ADC counts.
         lo: Lowest ADC count.
         hi: Highest ADC count.
+        band: Receive-band recursion ``(b0, b1, a1, a2)``, b's times sigma; empty: white.
+        warmup: The band recursion's samples before a channel's first.
+        top: The latest within-channel index of ``samples``, plus one (band noise only).
+        n_samples: Samples per channel (where the band noise's channels start).
 
     Returns:
         How many of ``samples`` lie outside the capture (0 when all is well).
@@ -304,6 +563,10 @@ def digitize(
     s32 = np.float32(sigma)
     outside = 0
     group, word = -1, np.uint64(0)
+    shaped_noise = noisy and band.size > 0
+    shaped = np.empty(0, np.float32)
+    if shaped_noise:
+        shaped = band_noise(echoes.size, n_samples, key, normal, band, warmup, top)
     for i in range(samples.size):
         k = samples[i]
         if not 0 <= k < echoes.size:
@@ -311,7 +574,9 @@ def digitize(
             out[i] = np.nan
             continue
         v = echoes[k] + background[k]
-        if noisy:
+        if shaped_noise:
+            v += np.float64(shaped[k])
+        elif noisy:
             if k >> 2 != group:  # gated samples come in runs: one word per four of them
                 group = k >> 2
                 word = noise_word(key, group)
@@ -344,6 +609,7 @@ def first_order_capture(
     cy: NDArray[np.float64],
     radii: NDArray[np.float64],
     rig: RigConstants,
+    specular: bool,
 ) -> None:  # pragma: no cover (compiled)
     """The pole echoes of a wall-free scene added into ``out`` (n * n, n_samples): one call.
 
@@ -353,14 +619,29 @@ def first_order_capture(
         cy: Pole centres along the bar's y.
         radii: Pole radii.
         rig: The rig and the air (see ``RigConstants``).
+        specular: Read directivity at each path's specular point (else toward the centre).
     """
     if cx.size == 0:
         return
     px, py, ka, wavelength, channel_amp, attenuation, c, table, rate, oversample = rig
     dist, ux, uy, directivity, transmission = legs(cx, cy, radii, px, py, ka, wavelength)
-    amp, delay = cylinder_paths(
-        dist, ux, uy, directivity * transmission, radii, channel_amp, attenuation, c
-    )
+    if specular:
+        pair = specular_directivity(cx, cy, radii, px, py, ka)
+        amp, delay = cylinder_paths(
+            dist, ux, uy, transmission, radii, channel_amp, attenuation, c, pair
+        )
+    else:
+        amp, delay = cylinder_paths(
+            dist,
+            ux,
+            uy,
+            directivity * transmission,
+            radii,
+            channel_amp,
+            attenuation,
+            c,
+            np.empty((0, 0, 0)),
+        )
     k_ = cx.size
     channel = np.repeat(np.arange(out.shape[0]), k_)
     synthesize(out, channel, amp.ravel(), delay.ravel(), table, rate, oversample)
@@ -414,6 +695,10 @@ def first_order_batch(
     lo: float,
     hi: float,
     n_samples: int,
+    specular: bool,
+    band: NDArray[np.float64],
+    warmup: int,
+    top: int,
 ) -> int:  # pragma: no cover (compiled)
     """B wall-free captures, each :func:`first_order_capture` then :func:`digitize`: one call.
 
@@ -435,6 +720,10 @@ def first_order_batch(
         lo: Lowest ADC count.
         hi: Highest ADC count.
         n_samples: Samples per channel.
+        specular: Directivity at the specular point (see :func:`first_order_capture`).
+        band: Receive-band recursion, b's times sigma; empty: white (see :func:`digitize`).
+        warmup: The band recursion's samples before a channel's first.
+        top: The latest within-channel index of ``samples``, plus one.
 
     Returns:
         How many of ``samples`` lie outside a capture (0 when all is well).
@@ -450,8 +739,23 @@ def first_order_batch(
         # EchoSimulator._to_bar, the same operations.
         dx = wx[k0:k1] - x
         dy = wy[k0:k1] - y
-        first_order_capture(echoes, dx * cb + dy * sb, dy * cb - dx * sb, radii[k0:k1], rig)
+        first_order_capture(
+            echoes, dx * cb + dy * sb, dy * cb - dx * sb, radii[k0:k1], rig, specular
+        )
         outside += digitize(
-            out[b], flat, samples, background, noisy[b], keys[b], normal, sigma, lo, hi
+            out[b],
+            flat,
+            samples,
+            background,
+            noisy[b],
+            keys[b],
+            normal,
+            sigma,
+            lo,
+            hi,
+            band,
+            warmup,
+            top,
+            n_samples,
         )
     return outside

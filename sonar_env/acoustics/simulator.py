@@ -9,9 +9,11 @@ Wall and second-order paths are computed in numpy on the kernels' leg geometry.
 
 Physics (BRIEF section 5): time of flight at the speed of sound of :class:`Medium`;
 spherical spreading; ISO 9613-1 absorption over the path; baffled-piston directivity on
-transmit and on receive; a rigid cylinder's geometric-optics echo; image-source walls;
-optional second-order pole-to-pole reflections; soft Fresnel shadows
-(:mod:`sonar_env.acoustics.shadowing`).
+transmit and on receive, read at each path's specular point (or, in the legacy model,
+toward the pole's centre: :class:`~sonar_env.acoustics.physics.PhysicsModel`); a rigid
+cylinder's geometric-optics echo; image-source walls; optional second-order pole-to-pole
+reflections; soft Fresnel shadows (:mod:`sonar_env.acoustics.shadowing`); analogue noise
+shaped by the receive resonance (or white).
 
 The cylinder echo is astigmatic geometric optics (Pierce, Acoustics, section 8.6): a
 spherical wave from range r1 reflects off a convex surface of radius a, which in the
@@ -39,7 +41,13 @@ from scipy.special import ndtri
 from sonar_env.acoustics import kernels
 from sonar_env.acoustics.directivity import piston_directivity
 from sonar_env.acoustics.medium import Medium
-from sonar_env.acoustics.pulse import OVERSAMPLE, pulse_table
+from sonar_env.acoustics.physics import PhysicsModel
+from sonar_env.acoustics.pulse import (
+    OVERSAMPLE,
+    pulse_table,
+    receive_band_filter,
+    receive_band_warmup,
+)
 from sonar_env.acoustics.rig import Rig
 from sonar_env.acoustics.shadowing import leg_transmission, segments_cross
 from sonar_env.geometry import Pose
@@ -78,6 +86,9 @@ class EchoSimulator:
         walls: Include first-order wall echoes (image sources, p0 / (r1 + r2)).
         second_order: Include pole -> pole -> receiver reflections.
         oversample: Sub-sample phases of the pulse table.
+        physics: Directivity at the specular point or the centre, band or white noise;
+            ``PhysicsModel()`` (the current model: specular, band) by default,
+            ``PhysicsModel.legacy()`` for the captures of before issue 15, bit for bit.
     """
 
     def __init__(
@@ -87,14 +98,23 @@ class EchoSimulator:
         walls: bool = True,
         second_order: bool = False,
         oversample: int = OVERSAMPLE,
+        *,
+        physics: PhysicsModel | None = None,
     ) -> None:
         if int(oversample) != oversample or oversample < 1:
             raise ValueError(f"oversample must be a positive integer, got {oversample}")
+        if physics is not None and not isinstance(physics, PhysicsModel):
+            raise ValueError(
+                f"physics must be a PhysicsModel (PhysicsModel() or PhysicsModel.legacy()), "
+                f"got {physics!r}"
+            )
         self.rig = rig if rig is not None else Rig.paper()
         self.medium = medium if medium is not None else Medium()
         self.walls = bool(walls)
         self.second_order = bool(second_order)
         self.oversample = int(oversample)
+        self.physics = physics if physics is not None else PhysicsModel()
+        self._specular = self.physics.directivity == "specular"
         r = self.rig
         self.c = self.medium.speed_of_sound
         self.wavelength = self.c / r.center_frequency_hz
@@ -136,6 +156,12 @@ class EchoSimulator:
         self._shadow_gain = 10.0 ** (SHADOW_THRESHOLD_DB / 20.0)
         self._lo = -float(r.full_scale)
         self._hi = float(r.full_scale - 1)
+        # Receive-band noise: the recursion's input taps carry sigma; empty for white noise.
+        self._band = np.zeros(0)
+        if self.physics.noise == "band":
+            self._band = receive_band_filter(r) * np.array([r.noise_lsb, r.noise_lsb, 1.0, 1.0])
+        self._warmup = receive_band_warmup(r)
+        self._tops: dict[int, tuple[NDArray[np.int64], int]] = {}
 
     # ----------------------------------------------------------------- public
     def acquire(
@@ -243,6 +269,10 @@ class EchoSimulator:
             self._lo,
             self._hi,
             self.rig.n_samples,
+            self._specular,
+            self._band,
+            self._warmup,
+            self._noise_top(samples),
         )
         if outside:
             raise ValueError(
@@ -264,15 +294,22 @@ class EchoSimulator:
         parts = []
         if len(radii):
             geo = self._legs(centers, radii, walls)
+            if self._specular:
+                gain = geo["transmission"]
+                pair = kernels.specular_directivity(*centers, radii, self._px, self._py, self.ka)
+            else:
+                gain = geo["directivity"] * geo["transmission"]
+                pair = np.empty((0, 0, 0))
             amp, delay = kernels.cylinder_paths(
                 geo["dist"],
                 geo["ux"],
                 geo["uy"],
-                geo["directivity"] * geo["transmission"],
+                gain,
                 radii,
                 self.channel_amp,
                 self.attenuation,
                 self.c,
+                pair,
             )
             parts.append((self._channels(len(radii)), amp.ravel(), delay.ravel()))
             if self.second_order and len(radii) > 1:
@@ -298,13 +335,7 @@ class EchoSimulator:
         # The common case, poles only: the whole path computation is one compiled call.
         (wx, wy), radii = self._scene_arrays(scene)
         cx, cy = self._to_bar(wx, wy, pose)
-        kernels.first_order_capture(
-            out,
-            cx,
-            cy,
-            radii,
-            self._capture_constants,
-        )
+        kernels.first_order_capture(out, cx, cy, radii, self._capture_constants, self._specular)
         return out
 
     def _digitize(
@@ -332,12 +363,34 @@ class EchoSimulator:
             self.rig.noise_lsb,
             self._lo,
             self._hi,
+            self._band,
+            self._warmup,
+            self._noise_top(samples),
+            self.rig.n_samples,
         )
         if outside:
             raise ValueError(
                 f"samples must be flat indices in [0, {size}) of a capture; "
                 f"{outside} of them are not"
             )
+
+    def _noise_top(self, samples: NDArray[np.int64]) -> int:
+        """How far the band noise must run: the latest within-channel index kept, plus one.
+
+        Whole captures run to the end; a read-only gate (a sensor's) is looked at once.
+        """
+        n = self.rig.n_samples
+        if not self._band.size or samples is self._all_samples or samples.size == 0:
+            return n
+        hit = self._tops.get(id(samples))
+        if hit is not None and hit[0] is samples:
+            return hit[1]
+        top = int((samples % n).max()) + 1
+        if not samples.flags.writeable:
+            if len(self._tops) >= 64:
+                self._tops.clear()
+            self._tops[id(samples)] = (samples, top)
+        return top
 
     def _scene_arrays(
         self, scene: Scene
@@ -467,8 +520,15 @@ class EchoSimulator:
             rho1[:, None] / (rho1[:, None] + r12) * rho2 / (rho2 + r2[None]) / (r1[:, None] * total)
         )
         amp *= np.exp(-self.attenuation * total)
-        dt = geo["directivity"] * geo["transmission"]
-        amp *= dt[:, None, :, None] * dt[None, :, None, :]
+        if self._specular:
+            # Transmission per leg as before; directivity at the path's two specular points.
+            t = geo["transmission"]
+            amp *= t[:, None, :, None] * t[None, :, None, :]
+            cx, cy = np.ascontiguousarray(centers[:, 0]), np.ascontiguousarray(centers[:, 1])
+            amp *= kernels.second_order_directivity(cx, cy, radii, self._px, self._py, self.ka)
+        else:
+            dt = geo["directivity"] * geo["transmission"]
+            amp *= dt[:, None, :, None] * dt[None, :, None, :]
         amp *= self.channel_amp[:, :, None, None]
         off = ~np.eye(k, dtype=bool)
         amp = amp[:, :, off]
@@ -589,9 +649,42 @@ def gaussian_noise(
     return noise
 
 
+def receive_band_noise(
+    rng: np.random.Generator, rig: Rig, n_channels: int, sigma: float | None = None
+) -> NDArray[np.float32]:
+    """Receive-band noise as the simulator makes it (``PhysicsModel(noise="band")``).
+
+    One key is drawn from ``rng`` (:func:`noise_key`); each channel is unit white noise of
+    that key's stream through the rig's receive resonance, sampled
+    (:func:`~sonar_env.acoustics.pulse.receive_band_filter`, run as
+    :func:`~sonar_env.acoustics.kernels.band_noise`). Its rms is ``sigma`` and its spectrum
+    the sampled receive resonance's, peaking at ``rig.center_frequency_hz``.
+
+    Args:
+        rng: The source of the key.
+        rig: The rig whose receive band shapes the noise (Q, f0, sample rate, samples).
+        n_channels: Channels.
+        sigma: rms, ADC counts; ``rig.noise_lsb`` by default.
+
+    Returns:
+        float32 noise, shape (n_channels, rig.n_samples).
+    """
+    if int(n_channels) != n_channels or n_channels < 1:
+        raise ValueError(f"n_channels must be a positive integer, got {n_channels}")
+    scale = rig.noise_lsb if sigma is None else float(sigma)
+    band = receive_band_filter(rig) * np.array([scale, scale, 1.0, 1.0])
+    size, n = int(n_channels) * rig.n_samples, rig.n_samples
+    key = np.uint64(noise_key(rng))
+    warmup = receive_band_warmup(rig)
+    out = kernels.band_noise(size, n, key, _normal_table(), band, warmup, n)
+    return out.reshape(int(n_channels), n)
+
+
 @lru_cache(maxsize=8)
-def _cached(rig: Rig, medium: Medium, walls: bool, second_order: bool) -> EchoSimulator:
-    return EchoSimulator(rig, medium, walls=walls, second_order=second_order)
+def _cached(
+    rig: Rig, medium: Medium, walls: bool, second_order: bool, physics: PhysicsModel
+) -> EchoSimulator:
+    return EchoSimulator(rig, medium, walls=walls, second_order=second_order, physics=physics)
 
 
 def echoes(
@@ -603,6 +696,7 @@ def echoes(
     *,
     walls: bool = True,
     second_order: bool = False,
+    physics: PhysicsModel | None = None,
 ) -> NDArray[np.float64]:
     """The raw full-matrix capture of ``scene`` with the bar at ``pose``.
 
@@ -614,11 +708,13 @@ def echoes(
         medium: The air; 20 C, 50% RH, 101.325 kPa by default.
         walls: Include wall echoes.
         second_order: Include pole-to-pole second-order reflections.
+        physics: The simulator's physics; the current model (``PhysicsModel()``) by default.
 
     Returns:
         Signed, quantised ADC counts (float64), shape (n_tx, n_rx, n_samples).
     """
-    sim = _cached(rig or Rig.paper(), medium or Medium(), walls, second_order)
+    model = physics if physics is not None else PhysicsModel()
+    sim = _cached(rig or Rig.paper(), medium or Medium(), walls, second_order, model)
     return sim.acquire(scene, pose, rng)
 
 
@@ -633,6 +729,7 @@ def occlusion_simulator(rig: Rig | None = None, medium: Medium | None = None) ->
     """The simulator whose transmissions label shadowing (walls on, first order); shared.
 
     Hold it to label many scenes: :meth:`EchoSimulator.shadowed` of it is what
-    :func:`occlusion` reports as ``shadowed``.
+    :func:`occlusion` reports as ``shadowed``. The labels come from the shadow
+    transmissions alone, which are the same in every :class:`PhysicsModel`.
     """
-    return _cached(rig or Rig.paper(), medium or Medium(), True, False)
+    return _cached(rig or Rig.paper(), medium or Medium(), True, False, PhysicsModel())

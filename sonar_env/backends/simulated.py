@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sonar_env.acoustics.medium import Medium
+from sonar_env.acoustics.physics import PhysicsModel
 from sonar_env.acoustics.rig import Rig
 from sonar_env.acoustics.simulator import EchoSimulator
 from sonar_env.backends.base import Acquisition, AcquisitionBackend
@@ -17,6 +18,10 @@ from sonar_env.scene import Scene
 
 class SimulatedBackend(AcquisitionBackend):
     """Full-matrix captures from :class:`EchoSimulator` of a settable scene.
+
+    ``physics`` is the simulator's (:class:`~sonar_env.acoustics.physics.PhysicsModel`):
+    the current model by default; ``PhysicsModel.legacy()`` gives the captures of before
+    issue 15 (SonarMapping-v0 passes it).
 
     Attributes:
         scene: The obstacles (world coordinates); set it to move them between captures.
@@ -35,12 +40,13 @@ class SimulatedBackend(AcquisitionBackend):
         *,
         walls: bool = True,
         second_order: bool = False,
+        physics: PhysicsModel | None = None,
     ) -> None:
         self.scene = scene if scene is not None else Scene()
         self.rig = rig if rig is not None else Rig.paper()
         self.medium = medium if medium is not None else Medium()
         self.simulator = EchoSimulator(
-            self.rig, self.medium, walls=walls, second_order=second_order
+            self.rig, self.medium, walls=walls, second_order=second_order, physics=physics
         )
         self.n_tx = self.rig.n_tx
         self.n_rx = self.rig.n_rx

@@ -8,12 +8,35 @@ from sonar_env.envs.sonar_mapping import SonarMappingEnv
 
 ENV_ID = "sonar_env/SonarMapping-v0"
 MAX_EPISODE_STEPS = 20
+#: SonarMapping-v1 (supersedes v0): task families with train and test splits.
+ENV_ID_V1 = "sonar_env/SonarMapping-v1"
+#: SonarMapping-v1 with the bar on a differential-drive robot in MuJoCo (the .[mujoco] extra).
+ENV_ID_MUJOCO = "sonar_env/SonarMappingMujoco-v1"
 
 
 def register_envs() -> None:
     """Register the envs; calling it again (a subprocess worker importing twice) is a no-op."""
-    if ENV_ID in gym.registry:
-        return
+    if ENV_ID not in gym.registry:
+        _register_v0()
+    if ENV_ID_V1 not in gym.registry:
+        gym.register(
+            id=ENV_ID_V1,
+            entry_point="sonar_env.envs.active_mapping:ActiveMappingEnv",
+            vector_entry_point="sonar_env.envs.active_batched:make_batched_v1",
+            # Each task has its own limit (cluster 20, multi 40, room 60), which the env
+            # applies itself; a max_episode_steps given to make() only cuts episodes shorter.
+            max_episode_steps=None,
+        )
+    if ENV_ID_MUJOCO not in gym.registry:
+        gym.register(
+            id=ENV_ID_MUJOCO,
+            # mujoco is imported when the env is made, not here: registering needs no extra.
+            entry_point="sonar_env.envs.mujoco_mapping:MujocoMappingEnv",
+            max_episode_steps=None,
+        )
+
+
+def _register_v0() -> None:
     gym.register(
         id=ENV_ID,
         entry_point="sonar_env.envs.sonar_mapping:SonarMappingEnv",
@@ -23,4 +46,11 @@ def register_envs() -> None:
     )
 
 
-__all__ = ["ENV_ID", "MAX_EPISODE_STEPS", "SonarMappingEnv", "register_envs"]
+__all__ = [
+    "ENV_ID",
+    "ENV_ID_MUJOCO",
+    "ENV_ID_V1",
+    "MAX_EPISODE_STEPS",
+    "SonarMappingEnv",
+    "register_envs",
+]

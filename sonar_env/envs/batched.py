@@ -213,6 +213,10 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
             (n, first.rig.n_tx * first.rig.n_rx * first.rig.n_samples), dtype=np.float32
         )
 
+    def check_actions(self, actions: Any, num_envs: int) -> NDArray[Any]:
+        """:func:`check_actions` for this env's action space (the sharded env asks it)."""
+        return check_actions(actions, num_envs, self._discrete)
+
     # ------------------------------------------------------------------ setup
     def _init_sensor(self, env: SonarMappingEnv) -> None:
         sensor = env.sensor

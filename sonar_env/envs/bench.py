@@ -64,6 +64,34 @@ def vector_steps_per_s(
     return rate
 
 
+def sb3_steps_per_s(
+    env_id: str, n_envs: int, seconds: float, seed: int = 0, dummy: bool = False, **kwargs: Any
+) -> float:
+    """Env steps per second (summed over sub-envs) of an SB3 ``VecEnv``, random actions.
+
+    ``dummy=False``: :func:`agents.make_vec_env`, the SB3 adapter of the batched env
+    (``kwargs`` may hold ``workers=W``); ``dummy=True``: SB3's ``DummyVecEnv`` of
+    ``n_envs`` ``gym.make`` envs, what SB3 users get without the adapter. SB3 auto-resets
+    inside the step, so resets are timed too.
+    """
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.vec_env import make_vec_env
+
+    if dummy:
+        kwargs.pop("workers", None)
+        vec: Any = DummyVecEnv([lambda: gym.make(env_id, **kwargs) for _ in range(n_envs)])
+        vec.seed(seed)
+    else:
+        vec = make_vec_env(env_id, n_envs, seed=seed, **kwargs)
+    vec.reset()
+    space = gym.vector.utils.batch_space(vec.action_space, n_envs)
+    space.seed(seed)
+    rate = _time(lambda: vec.step(space.sample()), seconds) * n_envs
+    vec.close()
+    return rate
+
+
 def reference_calls_per_s(seconds: float) -> float:
     """Small numpy calls per second: how fast this machine is at what an env step is made of.
 
@@ -82,8 +110,12 @@ def reference_calls_per_s(seconds: float) -> float:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env bench env`."""
-    parser.add_argument("--json", type=Path, required=True, help="where to write the results")
-    parser.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
+    parser.add_argument(
+        "--json", type=Path, required=True, help="where to write the results (required)"
+    )
+    parser.add_argument(
+        "--seconds", type=float, default=3.0, help="seconds per measurement (default: %(default)s)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -113,6 +145,16 @@ def run(args: argparse.Namespace) -> int:
     form, n_best = best.rsplit("_", 1)
     mode, _, workers_best = form.partition("_workers")
     reference = reference_calls_per_s(args.seconds)
+    # SB3's VecEnv: the adapter of the batched env in its best form, and DummyVecEnv of as
+    # many single envs, in the same run (their ratio is what the adapter is for).
+    sb3: dict[str, float] = {}
+    if gym.spec(ENV_ID).vector_entry_point is not None:
+        n_sb3 = int(n_best) if mode == "vector_entry_point" else 64
+        w_sb3 = int(workers_best) if mode == "vector_entry_point" and workers_best else 1
+        sb3["sb3_steps_per_s"] = sb3_steps_per_s(ENV_ID, n_sb3, args.seconds, workers=w_sb3)
+        sb3["sb3_dummy_steps_per_s"] = sb3_steps_per_s(ENV_ID, n_sb3, args.seconds, dummy=True)
+        sb3["sb3_n_envs"], sb3["sb3_workers"] = n_sb3, w_sb3
+        sb3["sb3_ratio_to_dummy"] = sb3["sb3_steps_per_s"] / sb3["sb3_dummy_steps_per_s"]
     out = {
         "steps_per_s_single": single,
         "steps_per_s_vector": vector[best],
@@ -126,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
         "reference_calls_per_s": reference,
         "single_per_reference": single / reference,
         "vector_per_reference": vector[best] / reference,
+        **sb3,
         "env": ENV_ID,
         "what": "random actions, resets inside the timed loop, default config (OMP-C, baseband H)",
         "cpu_count": os.cpu_count(),
@@ -144,7 +187,10 @@ def run(args: argparse.Namespace) -> int:
                     "vector_mode",
                     "n_envs",
                     "workers",
+                    "sb3_steps_per_s",
+                    "sb3_dummy_steps_per_s",
                 )
+                if k in out
             }
         )
     )

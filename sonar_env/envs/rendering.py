@@ -2,16 +2,31 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from recon import RoiGrid
-from sonar_env.mapping import WorldGrid
+from sonar_env.acoustics.rig import Rig
+from sonar_env.geometry import Pose
+from sonar_env.mapping import OccupancyMap, WorldGrid
+from sonar_env.scene import Scene
 
-if TYPE_CHECKING:
-    from sonar_env.envs.sonar_mapping import SonarMappingEnv
+
+class RenderedEnv(Protocol):
+    """What the renderer reads of an env (a :class:`SonarMappingEnv` has it all).
+
+    A protocol rather than the env class, so that the env can import its renderer without
+    the renderer importing the env back.
+    """
+
+    map: OccupancyMap
+    scene: Scene
+    shadowed_at_start: NDArray[np.bool_]
+    pose: Pose
+    rig: Rig
+
 
 #: Pixels per world cell.
 SCALE = 12
@@ -25,14 +40,14 @@ BEAM = (120, 200, 140)
 
 
 class MapRenderer:
-    """Draws frames of a :class:`SonarMappingEnv`; opens a matplotlib window for "human"."""
+    """Draws frames of the mapping env (a :class:`RenderedEnv`); opens a window for "human"."""
 
     def __init__(self, world: WorldGrid, roi: RoiGrid, mode: str, fps: int) -> None:
         self.world, self.roi, self.mode, self.fps = world, roi, mode, fps
         self._figure: Any = None
         self._image: Any = None
 
-    def draw(self, env: SonarMappingEnv) -> NDArray[np.uint8] | None:
+    def draw(self, env: RenderedEnv) -> NDArray[np.uint8] | None:
         """Return the frame (rgb_array) or show it (human)."""
         frame = self.frame(env)
         if self.mode == "rgb_array":
@@ -40,7 +55,7 @@ class MapRenderer:
         self._show(frame)
         return None
 
-    def frame(self, env: SonarMappingEnv) -> NDArray[np.uint8]:
+    def frame(self, env: RenderedEnv) -> NDArray[np.uint8]:
         """The top view as uint8 (H, W, 3): map colours, obstacles, the bar and its ROI."""
         p = env.map.probability
         seen = env.map.views > 0
@@ -131,7 +146,7 @@ class MapRenderer:
                 ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
                 img[r[ok], c[ok]] = color
 
-    def _roi_outline(self, img: NDArray[np.uint8], env: SonarMappingEnv) -> None:
+    def _roi_outline(self, img: NDArray[np.uint8], env: RenderedEnv) -> None:
         g = self.roi
         hx, hy = g.rows * g.pitch / 2, g.cols * g.pitch / 2
         cx, cy = g.center
@@ -146,7 +161,7 @@ class MapRenderer:
         for k in (0, 3):
             self._line(img, np.array([env.pose.x, env.pose.y]), corners[k], BEAM)
 
-    def _bar(self, img: NDArray[np.uint8], env: SonarMappingEnv) -> None:
+    def _bar(self, img: NDArray[np.uint8], env: RenderedEnv) -> None:
         pos = env.rig.position_array
         ends = env.pose.to_world(np.array([[0.0, pos[:, 1].min()], [0.0, pos[:, 1].max()]]))
         self._line(img, ends[0], ends[1], BAR, width=3)

@@ -47,7 +47,9 @@ def make_batched(
     return ShardedVectorEnv(num_envs, workers=int(workers), context=context, **kwargs)
 
 
-def _worker(conn: Connection, num_envs: int, kwargs: dict[str, Any]) -> None:
+def _worker(
+    conn: Connection, num_envs: int, kwargs: dict[str, Any], batched: type[VectorEnv]
+) -> None:
     """Host one shard: answer ``(command, data)`` messages until "close".
 
     A failing command is answered with its error and the worker serves on, as the shard
@@ -57,7 +59,7 @@ def _worker(conn: Connection, num_envs: int, kwargs: dict[str, Any]) -> None:
 
     single_thread_blas()  # one core per shard: BLAS threads would fight the other shards
     try:
-        env = BatchedSonarMappingEnv(num_envs, **kwargs)
+        env = batched(num_envs, **kwargs)
     except Exception as error:
         conn.send(("error", _describe(error)))
         conn.close()
@@ -122,7 +124,13 @@ class ShardedVectorEnv(VectorEnv):
     }
 
     def __init__(
-        self, num_envs: int, *, workers: int = 2, context: str | None = None, **kwargs: Any
+        self,
+        num_envs: int,
+        *,
+        workers: int = 2,
+        context: str | None = None,
+        batched: type[VectorEnv] = BatchedSonarMappingEnv,
+        **kwargs: Any,
     ) -> None:
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -145,7 +153,7 @@ class ShardedVectorEnv(VectorEnv):
                 parent, child = ctx.Pipe()
                 size = self._bounds[w + 1] - self._bounds[w]
                 process = ctx.Process(  # type: ignore[attr-defined]
-                    target=_worker, args=(child, size, kwargs), name=f"sonar-shard-{w}"
+                    target=_worker, args=(child, size, kwargs, batched), name=f"sonar-shard-{w}"
                 )
                 process.daemon = True
                 self._conns.append(parent)
@@ -153,7 +161,7 @@ class ShardedVectorEnv(VectorEnv):
                 process.start()
                 child.close()
             # Built while the workers build theirs; the workers' spaces are the same.
-            self._local = BatchedSonarMappingEnv(self._bounds[1], **kwargs)
+            self._local: Any = batched(self._bounds[1], **kwargs)
             self._receive_all()
         except BaseException:
             self.close_extras()
@@ -181,7 +189,7 @@ class ShardedVectorEnv(VectorEnv):
         """Step every shard at once and concatenate the results in sub-env order."""
         # Checked here, before any shard steps: a shard refusing its slice would leave
         # the others a step ahead.
-        actions = check_actions(actions, self.num_envs, self._local._discrete)
+        actions = self._local.check_actions(actions, self.num_envs)
         try:
             results = self._run(
                 "step", [actions[lo:hi] for lo, hi in itertools.pairwise(self._bounds)]

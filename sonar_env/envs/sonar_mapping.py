@@ -14,14 +14,20 @@ from numpy.typing import NDArray
 
 from recon import RoiGrid, SensingMatrix
 from sonar_env._jit import jit
-from sonar_env.acoustics import Medium, Rig, occlusion_simulator
+from sonar_env.acoustics import Medium, PhysicsModel, Rig, occlusion_simulator
 from sonar_env.backends.base import AcquisitionBackend
 from sonar_env.backends.simulated import SimulatedBackend
 from sonar_env.envs.rewards import RewardConfig, RewardName, infogain_reward, shadow_reward
 from sonar_env.geometry import Pose
 from sonar_env.mapping import FusionConfig, OccupancyMap, WorldGrid
 from sonar_env.robot import Action, MotionConfig, Robot, motion_cost
-from sonar_env.scenarios import DIFFICULTIES, Scenario, ScenarioConfig, ScenarioGenerator
+from sonar_env.scenarios import (
+    DIFFICULTIES,
+    Scenario,
+    ScenarioConfig,
+    ScenarioGenerator,
+    check_scene,
+)
 from sonar_env.scene import Scene
 from sonar_env.sensing import default_sensing_matrix, simulated_background
 from sonar_env.sensor import Reading, SolverName, SonarSensor
@@ -29,6 +35,9 @@ from sonar_env.sensor import Reading, SolverName, SonarSensor
 Geometry = Literal["arena", "paper"]
 #: SB3's NatureCNN needs at least 36 x 36 pixels; smaller maps are observed as flat vectors.
 MIN_IMAGE_SIDE = 36
+#: v0 simulates with the physics of its published episodes (centre directivity, white
+#: noise; issue 15), for its captures and its default H alike.
+V0_PHYSICS = PhysicsModel.legacy()
 
 
 @dataclass(frozen=True)
@@ -127,13 +136,17 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
     point 60 cm ahead of the start pose, at least one of them shadowed from it ("occluded"
     mode); the bar starts near the middle of the arena's -x edge facing +x (+-3 cm, +-5 deg).
     ``reset()`` acquires once from there. ``reset(options={"scene": Scene, "pose": Pose})``
-    runs a fixed scene.
+    runs a fixed scene; every pole must lie inside the arena and no two may overlap
+    (``ValueError`` otherwise).
 
     ## Episode End
 
     Terminated on STOP. Truncated after ``max_steps`` = 20 steps, by the env itself (so that
     the unresolved penalty is charged then too); ``max_episode_steps`` on the spec says the
-    same for Gymnasium's TimeLimit.
+    same for Gymnasium's TimeLimit. ``info`` holds the episode's scores against ground truth
+    (``n_obstacles``, ``resolved``, ``shadowed_at_start``, ``shadowed_resolved``,
+    ``false_positives``, ``exact_map`` and the masks) only with the simulator; with a
+    recording or the board it holds ``moves``, ``blocked`` and ``pose``.
 
     ## Arguments
 
@@ -230,11 +243,14 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
 
         if isinstance(sensing_matrix, (str, Path)):
             sensing_matrix = SensingMatrix.load(sensing_matrix)
+        # v0's episodes are bit for bit those of before issue 15: the legacy physics.
         self.sensing_matrix = sensing_matrix or default_sensing_matrix(
-            preset.roi, self.rig, self.medium
+            preset.roi, self.rig, self.medium, V0_PHYSICS
         )
         self.roi = self.sensing_matrix.grid
-        self.backend = backend or SimulatedBackend(Scene(), rig=self.rig, medium=self.medium)
+        self.backend = backend or SimulatedBackend(
+            Scene(), rig=self.rig, medium=self.medium, physics=V0_PHYSICS
+        )
         self._simulated = isinstance(self.backend, SimulatedBackend)
         if reward == "shadow" and not self._simulated:
             raise ValueError(
@@ -394,6 +410,7 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
                 raise ValueError(
                     f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}"
                 )
+            check_scene(scene, self.generator.arena)
             scenario = Scenario(
                 scene, options.get("pose") or self.generator.start_pose(self.np_random)
             )
@@ -526,6 +543,10 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
         return obs
 
     def _info(self) -> dict[str, Any]:
+        if not self._simulated:
+            # A recording or the board: no ground truth, so no key that would pretend to
+            # score against it (an empty "true" scene gave n_obstacles 0, exact_map False).
+            return {"moves": self._moves, "blocked": self._blocked, "pose": self.pose.as_array()}
         # Tuples, not arrays: obstacle counts differ between the sub-envs of a vector env.
         sh, res = tuple(self.shadowed_at_start.tolist()), tuple(self._resolved.tolist())
         return {

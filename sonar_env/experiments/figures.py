@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from sonar_env.experiments.paper import ALGORITHMS, SETS
+from sonar_env.experiments.paper_table import ALGORITHMS, SETS
 
 #: Configuration shown per set in the reconstruction figures (the paper's Figs. 7-9 show a
 #: pole at 60 cm, the centre plus position 1, and a three-pole case): index into the set.

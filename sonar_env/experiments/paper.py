@@ -32,38 +32,14 @@ from numpy.typing import NDArray
 import recon
 from recon import RoiGrid, SensingMatrix
 from sonar_env.acoustics.medium import Medium
+from sonar_env.acoustics.physics import PHYSICS_MODELS, PhysicsModel
 from sonar_env.acoustics.rig import Rig
 from sonar_env.backends.simulated import SimulatedBackend
 from sonar_env.calibration import calibrate, measure_background, model_sensing_matrix_for_points
 from sonar_env.experiments.configurations import THREE_OBSTACLE_PAIRS, Cell, paper_sets
+from sonar_env.experiments.paper_table import ALGORITHMS, PAPER_RESULTS, SETS
 from sonar_env.geometry import Pose
 from sonar_env.scene import Cylinder, Scene
-
-ALGORITHMS = ("PINV-R", "TIKH-R", "OMP-R", "PINV-C", "TIKH-C", "OMP-C")
-SETS = ("one", "two", "three")
-
-#: The paper's numbers (section 4, Tables 1-2 and Figures 13-15), printed beside ours.
-PAPER_RESULTS: dict[str, Any] = {
-    "score": {
-        "PINV-C": {"one": 25, "two": 20, "three": 8},
-        "TIKH-C": {"one": 25, "two": 20, "three": 8},
-        "OMP-C": {"one": 25, "two": 20, "three": 8},
-    },
-    "tp_fp": {
-        "PINV-R": {"one": (84.0, 6.83), "two": (81.3, 7.97), "three": (83.3, 30.00)},
-        "TIKH-R": {"one": (80.0, 7.17), "two": (79.2, 6.34), "three": (76.7, 24.55)},
-        "OMP-R": {"one": (84.0, 4.50), "two": (75.0, 2.90), "three": (53.3, 4.55)},
-        "PINV-C": {"one": (100.0, 0.0), "two": (91.7, 0.0), "three": (86.7, 0.0)},
-        "TIKH-C": {"one": (100.0, 0.0), "two": (91.7, 0.0), "three": (86.7, 0.0)},
-        "OMP-C": {"one": (100.0, 0.0), "two": (91.7, 0.0), "three": (86.7, 0.0)},
-    },
-    "thresholds": {
-        "R": {"one": 0.30, "two": 0.20, "three": 0.15},
-        "C": {"one": 0.70, "two": 0.45, "three": 0.50},
-    },
-    "lambda": {"R": 0.5626, "C": 0.3106},
-    "novelty": {"R": 0.03, "C": 0.1},
-}
 
 
 @dataclass(frozen=True)
@@ -83,6 +59,8 @@ class PaperSetup:
         complex_model: "analytic" (the paper's Hilbert transform, full rate) or "baseband"
             (the analytic signal demodulated and decimated by 8).
         orbit_deg: The second pose: the bar orbits the ROI centre by this angle, facing it.
+        physics: The simulator's physics; the legacy model (centre directivity, white
+            noise) by default, the one the published table was made with (issue 15).
     """
 
     rig: Rig = field(default_factory=Rig.paper)
@@ -94,6 +72,7 @@ class PaperSetup:
     max_atoms: int = 10
     complex_model: Literal["analytic", "baseband"] = "analytic"
     orbit_deg: float = 90.0
+    physics: PhysicsModel = field(default_factory=PhysicsModel.legacy)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.temperature_drift_c) and abs(self.temperature_drift_c) <= 20):
@@ -150,13 +129,21 @@ class PaperExperiment:
         s = self.setup
         cal_rng = np.random.default_rng([self.seed, 0])
         self.cal_backend = SimulatedBackend(
-            rig=s.rig, medium=s.medium, walls=False, second_order=s.second_order
+            rig=s.rig,
+            medium=s.medium,
+            walls=False,
+            second_order=s.second_order,
+            physics=s.physics,
         )
         test_medium = replace(
             s.medium, temperature_c=s.medium.temperature_c + s.temperature_drift_c
         )
         self.backend = SimulatedBackend(
-            rig=s.rig, medium=test_medium, walls=False, second_order=s.second_order
+            rig=s.rig,
+            medium=test_medium,
+            walls=False,
+            second_order=s.second_order,
+            physics=s.physics,
         )
 
         def place(cell: int | None, xy: tuple[float, float] | None) -> None:
@@ -198,12 +185,20 @@ class PaperExperiment:
         return gt / np.linalg.norm(gt, axis=0)
 
     # ------------------------------------------------------------------ draws
-    def draw(self, rng: np.random.Generator) -> _Draw:
-        """Place and read every configuration once (jittered poles, noisy captures)."""
+    def draw(
+        self, rng: np.random.Generator, sets: dict[str, list[tuple[Cell, ...]]] | None = None
+    ) -> _Draw:
+        """Place and read every configuration once (jittered poles, noisy captures).
+
+        Args:
+            rng: Placement jitter and noise.
+            sets: Other configurations to read (default: the experiment's own).
+        """
+        sets = self.sets if sets is None else sets
         scenes: dict[str, list[Scene]] = {}
         g: dict[str, NDArray[np.float64]] = {}
         centers = self.grid.centers
-        for name, configs in self.sets.items():
+        for name, configs in sets.items():
             scenes[name], cols = [], []
             for cells in configs:
                 idx = [r * self.grid.cols + c for r, c in cells]
@@ -212,7 +207,7 @@ class PaperExperiment:
                 scenes[name].append(scene)
                 cols.append(self._read(scene, self.pose, rng))
             g[name] = np.stack(cols, axis=1)
-        return _Draw(dict(self.sets), scenes, g)
+        return _Draw(dict(sets), scenes, g)
 
     def _read(self, scene: Scene, pose: Pose, rng: np.random.Generator) -> NDArray[np.float64]:
         self.backend.scene = scene
@@ -425,7 +420,9 @@ class PaperExperiment:
     def model_for_pose(self, pose: Pose) -> SensingMatrix:
         """Complex model H whose columns are the world ROI cells seen from ``pose``."""
         pts = pose.to_bar(self.pose.to_world(self.grid.centers))
-        H = model_sensing_matrix_for_points(pts, self.setup.rig, self.setup.medium)
+        H = model_sensing_matrix_for_points(
+            pts, self.setup.rig, self.setup.medium, physics=self.setup.physics
+        )
         raw = replace(self.H, H=H, provenance="model")
         return self._model(raw, "C")
 
@@ -536,6 +533,9 @@ def run_experiment(
             "placement_jitter_m": s.placement_jitter_m,
             "repeats": s.repeats,
             "second_order": s.second_order,
+            "physics": s.physics.name,
+            "directivity": s.physics.directivity,
+            "noise": s.physics.noise,
             "noise_lsb": s.rig.noise_lsb,
             "adc_bits": s.rig.adc_bits,
             "complex_model": s.complex_model,
@@ -600,21 +600,49 @@ def format_tables(report: dict[str, Any]) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``sonar-env paper``."""
-    parser.add_argument("--json", type=Path, help="write the results here")
-    parser.add_argument("--figures", type=Path, help="write PNG figures into this folder")
-    parser.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
-    parser.add_argument("--quiet", action="store_true", help="no tables or progress")
+    parser.add_argument("--json", type=Path, help="write the results here (default: not written)")
+    parser.add_argument(
+        "--figures", type=Path, help="write PNG figures into this folder (default: none)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="master seed (default: 0)")
+    parser.add_argument("--quiet", action="store_true", help="no tables or progress (default: off)")
+    parser.add_argument(
+        "--physics",
+        choices=sorted(PHYSICS_MODELS),
+        default="legacy",
+        help="simulator physics: legacy (centre directivity, white noise: the published "
+        "table) or current (specular-point directivity, receive-band noise) "
+        "(default: legacy)",
+    )
+    parser.add_argument(
+        "--random-configs",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also draw N layouts per set at random (seeded) and report their exact-map "
+        "rates with 95%% bootstrap CIs beside the paper's list (default: 0, none)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``sonar-env paper``."""
-    report, extras = run_experiment(seed=args.seed, progress=not args.quiet)
+    n_random = int(getattr(args, "random_configs", 0) or 0)
+    if n_random < 0:
+        raise ValueError(f"--random-configs must be 0 or a positive number, got {n_random}")
+    setup = PaperSetup(physics=PhysicsModel.named(getattr(args, "physics", "legacy")))
+    report, extras = run_experiment(setup, seed=args.seed, progress=not args.quiet)
+    if n_random:
+        from sonar_env.experiments.random_layouts import format_random_table, run_random_layouts
+
+        report["random_configs"] = run_random_layouts(extras["experiment"], n_random, args.seed)
     if args.figures is not None:
         from sonar_env.experiments.figures import write_figures
 
         report["figures"] = write_figures(report, extras, args.figures)
     if not args.quiet:
         print(format_tables(report))
+        if n_random:
+            print(format_random_table(report["random_configs"], report))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=2, default=_json_default))

@@ -1,0 +1,463 @@
+"""The v1 benchmark: every task's test split against every policy, with confidence intervals.
+
+`sonar-env benchmark [--tasks cluster,multi,room] [--policies ...] [--episodes N] [--seed S]
+--json P [--out DIR] [--ray ADDR]`
+
+Every policy plays the same episodes (one list of reset seeds per task, drawn from ``S`` by
+:func:`agents.seeding.episode_seeds`), so the comparison is paired. Writes JSON
+``results[task][policy]`` (:func:`summarise_v1`), ``DIR/leaderboard.md`` and the figures
+``DIR/rates.png`` (exact-map and shadowed-resolved rates with 95% bootstrap CIs),
+``DIR/exact_vs_moves.png`` and ``DIR/strip_<task>.png`` (one episode per task). With
+``--ray ADDR`` the (task, policy, seed chunk) jobs run as Ray tasks; the JSON is the same.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.seeding import episode_seeds
+from sonar_env.blas import single_thread_blas
+
+TASK_NAMES = ("cluster", "multi", "room")
+DEFAULT_POLICIES = ("static", "random", "heuristic", "nbv", "openloop", "ppo")
+#: Episodes per Ray task: large enough that building the env (about a second) is amortised.
+CHUNK = 25
+
+
+@dataclass
+class EpisodeV1:
+    """One v1 episode's end state (from the last step's info) and its cost."""
+
+    seed: int
+    n_poles: int
+    poles_resolved: int
+    shadowed_at_start: int
+    shadowed_resolved: int
+    false_positives: int
+    exact_map: bool
+    moves: int
+    path_length: float
+    steps: int
+    reward: float
+    actions: list[int] = field(default_factory=list)
+
+
+def parse_pose_noise(text: str | None) -> tuple[float, float] | None:
+    """``"METRES,DEGREES"`` as a tuple (None stays None).
+
+    Raises:
+        ValueError: If the text is not two non-negative numbers.
+    """
+    if text is None:
+        return None
+    try:
+        m, d = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(
+            f"--pose-noise must be METRES,DEGREES such as 0.01,2; got {text!r}"
+        ) from None
+    if m < 0 or d < 0:
+        raise ValueError(f"--pose-noise values must be >= 0, got {text!r}")
+    return (m, d)
+
+
+def run_episodes_v1(
+    policy: str,
+    task: str,
+    seeds: list[int],
+    split: str = "test",
+    env_kwargs: dict[str, Any] | None = None,
+) -> list[EpisodeV1]:
+    """Play ``policy`` on ``task``'s ``split`` for one episode per reset seed."""
+    import gymnasium as gym
+
+    from agents.policies_v1 import load_policy
+    from sonar_env.envs import ENV_ID_V1, register_envs
+
+    register_envs()
+    pol = load_policy(policy, task=task)
+    env = gym.make(ENV_ID_V1, task=task, split=split, **(env_kwargs or {}))
+    out = []
+    try:
+        for s in seeds:
+            obs, info = env.reset(seed=int(s))
+            start, total, actions = True, 0.0, []
+            while True:
+                a, _ = pol.predict(obs, episode_start=np.array([start]), deterministic=True)
+                start = False
+                action = int(np.asarray(a).item())
+                actions.append(action)
+                obs, r, term, trunc, info = env.step(action)
+                total += float(r)
+                if term or trunc:
+                    break
+            out.append(
+                EpisodeV1(
+                    int(s),
+                    int(info["n_poles"]),
+                    int(info["poles_resolved"]),
+                    int(info["shadowed_at_start"]),
+                    int(info["shadowed_resolved"]),
+                    int(info["false_positives"]),
+                    bool(info["exact_map"]),
+                    int(info["moves"]),
+                    float(info["path_length"]),
+                    len(actions),
+                    total,
+                    actions,
+                )
+            )
+    finally:
+        env.close()
+    return out
+
+
+def bootstrap_ci(values: list[float], seed: int = 0) -> list[float]:
+    """95% bootstrap CI of the mean (scipy.stats.bootstrap, BCa; percentile when BCa fails)."""
+    from scipy.stats import bootstrap
+
+    x = np.asarray(values, dtype=float)
+    if len(x) < 2 or np.all(x == x[0]):
+        v = float(x.mean()) if len(x) else float("nan")
+        return [v, v]
+    rng = np.random.default_rng(seed)
+    for method in ("BCa", "percentile"):
+        res = bootstrap(
+            (x,), np.mean, confidence_level=0.95, n_resamples=2000, method=method, rng=rng
+        )
+        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+        if np.isfinite(lo) and np.isfinite(hi):
+            return [lo, hi]
+    return [float("nan"), float("nan")]
+
+
+def summarise_v1(episodes: list[EpisodeV1], seed: int = 0) -> dict[str, Any]:
+    """The benchmark's metrics over episodes.
+
+    ``f1`` is pole-level, micro-averaged over episodes: TP matched poles, FN unmatched
+    poles, FP unmatched blobs (one-to-one matching). Rates are over poles shadowed from
+    the start pose (``shadowed_resolved_rate``) and over episodes (``exact_map_rate``).
+    """
+    n = len(episodes)
+    tp = sum(e.poles_resolved for e in episodes)
+    fn = sum(e.n_poles - e.poles_resolved for e in episodes)
+    fp = sum(e.false_positives for e in episodes)
+    shadowed = sum(e.shadowed_at_start for e in episodes)
+    exact = [float(e.exact_map) for e in episodes]
+    per_ep_shadow = [
+        e.shadowed_resolved / e.shadowed_at_start for e in episodes if e.shadowed_at_start
+    ]
+    nan = float("nan")
+    return {
+        "episodes": n,
+        "shadowed_resolved_rate": sum(e.shadowed_resolved for e in episodes) / shadowed
+        if shadowed
+        else nan,
+        "shadowed_resolved_ci": bootstrap_ci(per_ep_shadow, seed),
+        "resolved_rate": tp / (tp + fn) if tp + fn else nan,
+        "exact_map_rate": float(np.mean(exact)) if n else nan,
+        "exact_map_ci": bootstrap_ci(exact, seed),
+        "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else nan,
+        "fp_per_episode": fp / n if n else nan,
+        "moves_mean": float(np.mean([e.moves for e in episodes])) if n else nan,
+        "path_length_mean": float(np.mean([e.path_length for e in episodes])) if n else nan,
+        "steps_mean": float(np.mean([e.steps for e in episodes])) if n else nan,
+        "reward_mean": float(np.mean([e.reward for e in episodes])) if n else nan,
+        "shadowed_at_start": shadowed,
+    }
+
+
+def _chunks(seeds: list[int], size: int) -> list[list[int]]:
+    return [seeds[i : i + size] for i in range(0, len(seeds), size)]
+
+
+def run_jobs(
+    jobs: list[tuple[str, str, list[int]]],
+    env_kwargs: dict[str, Any],
+    ray_address: str | None,
+) -> list[list[EpisodeV1]]:
+    """Run (task, policy, seeds) jobs here, or as Ray tasks on the cluster at ``ray_address``."""
+    if ray_address is None:
+        return [run_episodes_v1(p, t, s, env_kwargs=env_kwargs) for t, p, s in jobs]
+    from agents.distributed import ray_map
+
+    return ray_map(jobs, env_kwargs, ray_address)
+
+
+def benchmark(
+    tasks: list[str],
+    policies: list[str],
+    episodes: int,
+    seed: int,
+    env_kwargs: dict[str, Any] | None = None,
+    ray_address: str | None = None,
+) -> dict[str, Any]:
+    """Run the benchmark; the JSON-ready results (``results[task][policy]``)."""
+    import sonar_env
+    from agents.policies_v1 import POLICY_NAMES
+
+    if episodes < 1:
+        raise ValueError(f"--episodes must be at least 1, got {episodes}")
+    unknown = [t for t in tasks if t not in sonar_env.TASKS]
+    if unknown:
+        raise ValueError(f"--tasks: unknown {unknown}; known: {', '.join(sorted(sonar_env.TASKS))}")
+    bad = [p for p in policies if p not in POLICY_NAMES and not p.endswith(".zip")]
+    if bad:
+        raise ValueError(f"--policies: unknown {bad}; known: {', '.join(POLICY_NAMES)} or a .zip")
+    kwargs = env_kwargs or {}
+    seeds = {t: episode_seeds(seed + i, episodes) for i, t in enumerate(TASK_NAMES) if t in tasks}
+    for t in tasks:
+        seeds.setdefault(t, episode_seeds(seed + 1000, episodes))
+    jobs = [(t, p, c) for t in tasks for p in policies for c in _chunks(seeds[t], CHUNK)]
+    started = time.time()
+    done = run_jobs(jobs, kwargs, ray_address)
+    per: dict[str, dict[str, list[EpisodeV1]]] = {t: {p: [] for p in policies} for t in tasks}
+    for (t, p, _), eps in zip(jobs, done, strict=True):
+        per[t][p].extend(eps)
+    results = {t: {p: summarise_v1(per[t][p], seed) for p in policies} for t in tasks}
+    return {
+        "results": results,
+        "tasks": tasks,
+        "policies": policies,
+        "episodes": episodes,
+        "seed": seed,
+        "split": "test",
+        "env_kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in kwargs.items()},
+        "ray_address": ray_address,
+        "wall_seconds": round(time.time() - started, 1),
+        "per_episode": {t: {p: [asdict(e) for e in per[t][p]] for p in policies} for t in tasks},
+    }
+
+
+# ---------------------------------------------------------------------- reporting
+def leaderboard(out: dict[str, Any]) -> str:
+    """The Markdown leaderboard: one table per task, policies by exact-map rate."""
+    lines = [
+        f"Test splits, {out['episodes']} episodes per task and policy (seed {out['seed']}); "
+        "95% bootstrap CIs.",
+        "",
+    ]
+    for task, rows in out["results"].items():
+        lines += [
+            f"**{task}**",
+            "",
+            "| policy | exact map | 95% CI | shadowed resolved | F1 | FP/episode | moves "
+            "| path (m) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for name, r in sorted(rows.items(), key=lambda kv: -kv[1]["exact_map_rate"]):
+            lo, hi = r["exact_map_ci"]
+            lines.append(
+                f"| {name} | {r['exact_map_rate']:.3f} | [{lo:.3f}, {hi:.3f}] | "
+                f"{r['shadowed_resolved_rate']:.3f} | {r['f1']:.3f} | {r['fp_per_episode']:.2f} | "
+                f"{r['moves_mean']:.2f} | {r['path_length_mean']:.2f} |"
+            )
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_rates(out: dict[str, Any], path: Path) -> None:
+    """Exact-map and shadowed-resolved rates per task and policy, with 95% CIs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(out["results"])
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.6 * len(tasks), 3.8), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        rows = out["results"][task]
+        names = list(rows)
+        x = np.arange(len(names))
+        for j, (key, ci, label) in enumerate(
+            (
+                ("exact_map_rate", "exact_map_ci", "exact map"),
+                ("shadowed_resolved_rate", "shadowed_resolved_ci", "shadowed resolved"),
+            )
+        ):
+            v = np.array([rows[n][key] for n in names])
+            lo = np.array([rows[n][ci][0] for n in names])
+            hi = np.array([rows[n][ci][1] for n in names])
+            err = np.clip(np.stack([v - lo, hi - v]), 0, None)
+            ax.bar(x + (j - 0.5) * 0.38, v, 0.38, yerr=err, capsize=3, label=label)
+        ax.set_xticks(x, names, rotation=35, ha="right")
+        ax.set_ylim(0, 1.05)
+        ax.set_title(f"{task} (test split)")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("rate (95% bootstrap CI)")
+    axes[0][0].legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_exact_vs_moves(out: dict[str, Any], path: Path) -> None:
+    """Exact-map rate against mean moves, one marker per policy, one colour per task."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.2, 4.2))
+    markers = "osD^vP*X"
+    for ti, (task, rows) in enumerate(out["results"].items()):
+        for pi, (name, r) in enumerate(rows.items()):
+            lo, hi = r["exact_map_ci"]
+            ax.errorbar(
+                r["moves_mean"],
+                r["exact_map_rate"],
+                yerr=[[max(r["exact_map_rate"] - lo, 0)], [max(hi - r["exact_map_rate"], 0)]],
+                fmt=markers[pi % len(markers)],
+                color=f"C{ti}",
+                capsize=2,
+                label=f"{task}: {name}",
+            )
+    ax.set_xlabel("moves per episode (mean)")
+    ax.set_ylabel("exact-map rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.set_title("exact maps against cost (test splits)")
+    ax.legend(fontsize=6, ncol=2, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -> None:
+    """One test episode of ``policy`` on ``task``: the map after each step (up to ``frames``)."""
+    import gymnasium as gym
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from agents.policies_v1 import load_policy
+    from sonar_env.envs import ENV_ID_V1
+    from sonar_env.envs.rendering_v1 import draw_axes
+    from sonar_env.robot import ActionV1
+
+    pol = load_policy(policy, task=task)
+    env = gym.make(ENV_ID_V1, task=task, split="test")
+    obs, info = env.reset(seed=seed)
+    u: Any = env.unwrapped
+    shots: list[tuple[str, Any]] = []
+
+    def snap(title: str) -> None:
+        fig = plt.figure(figsize=(3.2, 3.2))
+        ax = fig.add_subplot()
+        draw_axes(ax, u, title)
+        fig.canvas.draw()
+        canvas: Any = fig.canvas  # Agg: has buffer_rgba
+        shots.append((title, np.asarray(canvas.buffer_rgba())[..., :3].copy()))
+        plt.close(fig)
+
+    snap("reset")
+    start, t = True, 0
+    while True:
+        a, _ = pol.predict(obs, episode_start=np.array([start]))
+        start, t = False, t + 1
+        action = int(np.asarray(a).item())
+        obs, _, term, trunc, info = env.step(action)
+        snap(f"{t}: {ActionV1(action).name}")
+        if term or trunc:
+            break
+    env.close()
+    if len(shots) > frames:
+        keep = np.linspace(0, len(shots) - 1, frames).round().astype(int)
+        shots = [shots[i] for i in keep]
+    fig, axes = plt.subplots(1, len(shots), figsize=(3.0 * len(shots), 3.3))
+    for ax, (_title, img) in zip(np.atleast_1d(axes), shots, strict=True):
+        ax.imshow(img)
+        ax.set_axis_off()
+    fig.suptitle(
+        f"{task}/test, {policy}, seed {seed}: exact map {bool(info['exact_map'])}, "
+        f"{info['poles_resolved']}/{info['n_poles']} poles, {info['moves']} moves",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> list[Path]:
+    """Leaderboard and figures into ``directory``; the paths written."""
+    directory.mkdir(parents=True, exist_ok=True)
+    written = [
+        directory / "leaderboard.md",
+        directory / "rates.png",
+        directory / "exact_vs_moves.png",
+    ]
+    written[0].write_text(leaderboard(out))
+    plot_rates(out, written[1])
+    plot_exact_vs_moves(out, written[2])
+    if strips:
+        for task, rows in out["results"].items():
+            # The strip shows the best policy's first test episode.
+            best = max(rows, key=lambda p: rows[p]["exact_map_rate"])
+            seed = out["per_episode"][task][best][0]["seed"]
+            path = directory / f"strip_{task}.png"
+            plot_strip(task, best, seed, path)
+            written.append(path)
+    return written
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """CLI arguments of `sonar-env benchmark`."""
+    parser.add_argument(
+        "--tasks", default=",".join(TASK_NAMES), help="comma-separated tasks (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--policies",
+        default=",".join(DEFAULT_POLICIES),
+        help="comma-separated policies or .zip paths (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=300,
+        help="test episodes per task and policy (default: %(default)s)",
+    )
+    parser.add_argument("--seed", type=int, default=4242, help="scene seed (default: %(default)s)")
+    parser.add_argument(
+        "--json", type=Path, required=True, help="where to write the results (required)"
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="directory for the leaderboard and figures (default: beside --json, benchmark/)",
+    )
+    parser.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDR",
+        help="run on the Ray cluster at ADDR ('auto', 'ray://host:10001', or 'local' for a "
+        "local one) (default: no Ray, this process)",
+    )
+    parser.add_argument(
+        "--no-strips", action="store_true", help="skip the episode strips (default: drawn)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run `sonar-env benchmark`."""
+    single_thread_blas()
+    tasks = [t for t in args.tasks.split(",") if t]
+    policies = [p for p in args.policies.split(",") if p]
+    out = benchmark(tasks, policies, args.episodes, args.seed, ray_address=args.ray)
+    out["command"] = " ".join(["sonar-env", *sys.argv[1:]]) if sys.argv else None
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(out, indent=2))
+    directory = args.out or args.json.parent / "benchmark"
+    write_report(out, directory, strips=not args.no_strips)
+    print(leaderboard(out))
+    print(f"results in {args.json}; leaderboard and figures in {directory}/")
+    return 0

@@ -1,0 +1,300 @@
+"""Train PPO on SonarMapping-v1: `sonar-env train --env v1 --task T [--reward R] ...`.
+
+stable-baselines3 PPO on :func:`agents.make_vec_env` (the SB3 adapter of the batched env),
+optionally warm-started by behaviour cloning of a baseline (``[bc]`` in the config): the
+policy learns the teacher's actions and the value head its discounted returns on
+``bc.transitions`` steps of the train split, then PPO fine-tunes. Every run writes
+``DIR/model.zip``, ``DIR/run.json`` (config, seeds, wall time, steps, time to target) and
+``DIR/curve.json`` (the training episodes' exact-map and shadowed-resolved rates against
+timesteps, the learning curve).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import time
+import tomllib
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sonar_env.envs import ENV_ID_V1
+
+#: The checked-in default config of `train --env v1`.
+DEFAULT_CONFIG_V1 = Path(__file__).parent / "configs" / "ppo_v1.toml"
+
+
+def load_config_v1(path: Path | None) -> dict[str, Any]:
+    """Read a v1 training config (TOML; the checked-in default when ``path`` is None).
+
+    Raises:
+        ValueError: If the file is missing or not TOML.
+    """
+    path = path or DEFAULT_CONFIG_V1
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ValueError(f"--config {path}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"--config {path} is not valid TOML: {exc}") from None
+
+
+def collect_demonstrations(
+    teacher: Any, venv: Any, transitions: int, gamma: float
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, dict[str, float]]:
+    """Roll ``teacher`` out on ``venv`` (an SB3 VecEnv) for ``transitions`` steps.
+
+    Returns:
+        Observations, the teacher's actions, each step's discounted return to the end of
+        its episode (steps of episodes cut off by the budget are dropped), and the
+        teacher's episode stats.
+    """
+    n = venv.num_envs
+    obs = venv.reset()
+    start = np.ones(n, dtype=bool)
+    per_env: list[list[tuple[dict[str, np.ndarray], int, float]]] = [[] for _ in range(n)]
+    kept_obs: list[dict[str, np.ndarray]] = []
+    kept_act: list[int] = []
+    kept_ret: list[float] = []
+    exact: list[float] = []
+    steps = 0
+    while steps < transitions:
+        actions, _ = teacher.predict(obs, episode_start=start)
+        nxt, rewards, dones, infos = venv.step(actions)
+        for i in range(n):
+            per_env[i].append(
+                ({k: v[i] for k, v in obs.items()}, int(actions[i]), float(rewards[i]))
+            )
+            if dones[i]:
+                ret = 0.0
+                rets = []
+                for _, _, r in reversed(per_env[i]):
+                    ret = r + gamma * ret
+                    rets.append(ret)
+                for (o, a, _), g in zip(per_env[i], reversed(rets), strict=True):
+                    kept_obs.append(o)
+                    kept_act.append(a)
+                    kept_ret.append(g)
+                per_env[i] = []
+                exact.append(float(bool(infos[i].get("exact_map"))))
+        steps += n
+        start = dones
+        obs = nxt
+    stacked = {k: np.stack([o[k] for o in kept_obs]) for k in kept_obs[0]}
+    stats = {"teacher_episodes": len(exact), "teacher_exact_map_rate": float(np.mean(exact))}
+    return stacked, np.asarray(kept_act), np.asarray(kept_ret, dtype=np.float32), stats
+
+
+def behaviour_clone(
+    model: Any,
+    obs: dict[str, np.ndarray],
+    actions: np.ndarray,
+    returns: np.ndarray,
+    epochs: int,
+    batch_size: int,
+    seed: int,
+) -> list[float]:
+    """Fit the policy to the teacher's actions and the value head to its returns.
+
+    Returns:
+        The mean loss of each epoch.
+    """
+    import torch
+    from stable_baselines3.common.utils import obs_as_tensor
+
+    policy = model.policy
+    rng = np.random.default_rng(seed)
+    losses = []
+    n = len(actions)
+    for _ in range(epochs):
+        order = rng.permutation(n)
+        total = 0.0
+        for lo in range(0, n, batch_size):
+            idx = order[lo : lo + batch_size]
+            batch = obs_as_tensor({k: v[idx] for k, v in obs.items()}, policy.device)
+            act = torch.as_tensor(actions[idx], device=policy.device)
+            ret = torch.as_tensor(returns[idx], device=policy.device)
+            values, log_prob, _ = policy.evaluate_actions(batch, act)
+            loss = -log_prob.mean() + 0.5 * torch.nn.functional.mse_loss(values.flatten(), ret)
+            policy.optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), 0.5)
+            policy.optimizer.step()
+            total += loss.item() * len(idx)
+        losses.append(total / n)
+    return losses
+
+
+def _curve_callback(target: float, window: int) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class EpisodeCurve(BaseCallback):
+        """The training episodes' map quality against timesteps (rolling ``window``)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.exact: deque[float] = deque(maxlen=window)
+            self.shadow: deque[tuple[int, int]] = deque(maxlen=window)
+            self.moves: deque[int] = deque(maxlen=window)
+            self.points: list[dict[str, float]] = []
+            self.time_to_target: dict[str, float] | None = None
+            self.started = time.time()
+
+        def _on_step(self) -> bool:
+            for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
+                if not done:
+                    continue
+                self.exact.append(float(bool(info.get("exact_map"))))
+                self.shadow.append(
+                    (int(info.get("shadowed_resolved", 0)), int(info.get("shadowed_at_start", 0)))
+                )
+                self.moves.append(int(info.get("moves", 0)))
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if len(self.exact) < window // 2:
+                return
+            sh = sum(b for _, b in self.shadow)
+            point = {
+                "timesteps": float(self.num_timesteps),
+                "wall_seconds": round(time.time() - self.started, 1),
+                "exact_map_rate": float(np.mean(self.exact)),
+                "shadowed_resolved_rate": sum(a for a, _ in self.shadow) / sh if sh else 0.0,
+                "moves_mean": float(np.mean(self.moves)),
+            }
+            self.points.append(point)
+            self.logger.record("map/exact_map_rate", point["exact_map_rate"])
+            self.logger.record("map/shadowed_resolved_rate", point["shadowed_resolved_rate"])
+            if self.time_to_target is None and point["exact_map_rate"] >= target:
+                self.time_to_target = {
+                    "timesteps": point["timesteps"],
+                    "wall_seconds": point["wall_seconds"],
+                }
+
+    return EpisodeCurve()
+
+
+def train_v1(
+    task: str,
+    out: Path,
+    reward: str | None = None,
+    timesteps: int | None = None,
+    n_envs: int | None = None,
+    config: Path | None = None,
+    seed: int | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    init: Path | None = None,
+) -> Path:
+    """Train PPO on ``task``'s train split; save ``out/model.zip`` and its run record.
+
+    Raises:
+        ValueError: On an unknown task or a bad config value.
+    """
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    import sonar_env
+    from agents.features import MapFeatures
+    from agents.vec_env import make_vec_env
+
+    if task not in sonar_env.TASKS:
+        raise ValueError(f"--task must be one of {sorted(sonar_env.TASKS)}, got {task!r}")
+    cfg = load_config_v1(config)
+    reward = reward or str(cfg.get("reward", "shadow"))
+    timesteps = int(cfg.get("timesteps", 100_000) if timesteps is None else timesteps)
+    n_envs = int(cfg.get("n_envs", 16) if n_envs is None else n_envs)
+    workers = int(cfg.get("workers", 1) if workers is None else workers)
+    seed = int(cfg.get("seed", 0) if seed is None else seed)
+    if timesteps < 0 or n_envs < 1:
+        raise ValueError("--timesteps must be >= 0 and --n-envs positive")
+    torch.set_num_threads(int(cfg.get("torch_threads", 1)))
+    torch.manual_seed(seed)
+    out.mkdir(parents=True, exist_ok=True)
+    env_kwargs = {"task": task, "split": "train", "reward": reward, **cfg.get("env", {})}
+    venv = VecMonitor(make_vec_env(ENV_ID_V1, n_envs, seed=seed, workers=workers, **env_kwargs))
+    pol = cfg.get("policy", {})
+    model = PPO(
+        "MultiInputPolicy",
+        venv,
+        seed=seed,
+        verbose=0,
+        device="cpu",
+        tensorboard_log=str(out / "tb"),
+        policy_kwargs={
+            "features_extractor_class": MapFeatures,
+            "features_extractor_kwargs": {"features_dim": int(pol.get("features_dim", 128))},
+            "net_arch": list(pol.get("net_arch", [128, 128])),
+        },
+        **cfg.get("hyperparameters", {}),
+    )
+    if init is not None:
+        # Fine-tune a saved model (its weights and optimiser; this run's hyper-parameters).
+        model.set_parameters(str(init), exact_match=True, device="cpu")
+    started = time.time()
+    record: dict[str, Any] = {"bc": None, "init": str(init) if init else None}
+    bc = cfg.get("bc", {})
+    if bc.get("teacher") and init is None:
+        from agents.policies_v1 import load_policy
+
+        teacher = load_policy(str(bc["teacher"]), task=task)
+        demo_env = make_vec_env(ENV_ID_V1, n_envs, seed=seed + 10_000, **env_kwargs)
+        obs, acts, rets, stats = collect_demonstrations(
+            teacher, demo_env, int(bc.get("transitions", 20_000)), float(model.gamma)
+        )
+        demo_env.close()
+        losses = behaviour_clone(
+            model,
+            obs,
+            acts,
+            rets,
+            int(bc.get("epochs", 10)),
+            int(bc.get("batch_size", 256)),
+            seed,
+        )
+        record["bc"] = {
+            **stats,
+            "teacher": bc["teacher"],
+            "transitions": len(acts),
+            "demo_seed": seed + 10_000,
+            "losses": [round(x, 4) for x in losses],
+            "wall_seconds": round(time.time() - started, 1),
+        }
+    curve = _curve_callback(float(cfg.get("target_exact_map_rate", 0.8)), 200)
+    if timesteps > 0:
+        model.learn(total_timesteps=timesteps, callback=curve, progress_bar=progress)
+    path = out / "model.zip"
+    model.save(path)
+    record.update(
+        {
+            "algo": "ppo",
+            "env": ENV_ID_V1,
+            "task": task,
+            "reward": reward,
+            "timesteps": timesteps,
+            "n_envs": n_envs,
+            "workers": workers,
+            "seed": seed,
+            "train_env_seeds": f"sub-env i of the adapter: {seed} + i, then SB3 auto-resets",
+            "env_kwargs": env_kwargs,
+            "config": cfg,
+            "wall_seconds": round(time.time() - started, 1),
+            "time_to_target": curve.time_to_target,
+            "target_exact_map_rate": float(cfg.get("target_exact_map_rate", 0.8)),
+            "command": " ".join(["sonar-env", *sys.argv[1:]])
+            if sys.argv and "sonar-env" in sys.argv[0]
+            else None,
+            "python": platform.python_version(),
+            "cpu": platform.processor() or platform.machine(),
+        }
+    )
+    (out / "run.json").write_text(json.dumps(record, indent=2))
+    (out / "curve.json").write_text(json.dumps(curve.points, indent=2))
+    path.with_suffix(".json").write_text(json.dumps({"algo": "ppo", "seed": seed}, indent=2))
+    venv.close()
+    return path

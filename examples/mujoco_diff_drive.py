@@ -1,0 +1,210 @@
+"""The sonar as a MuJoCo sensor on a differential-drive robot, mapping a room.
+
+A robot with two hinge-driven wheels and a caster carries the bar through a walled room
+with poles and a box. The v1 heuristic (``agents.load_policy("heuristic")``) picks each
+next motion from the map; a controller on wheel and gyro odometry drives the wheels there.
+The sonar runs on the board's clock the whole time (a capture every 0.23 s, each shot from
+the pose the bar has when it fires) and fuses every reading into its map.
+
+Run: ``MUJOCO_GL=egl .venv/bin/python examples/mujoco_diff_drive.py`` (needs the
+``.[mujoco]`` extra; headless; about 10 s). Prints the map's score and writes
+``runs/mujoco_diff_drive.png``: the robot in MuJoCo, the map against the truth, and the
+ROS OccupancyGrid the map exports.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import mujoco
+import numpy as np
+
+from agents import load_policy
+from sonar_env import Pose, Scene
+from sonar_env.envs.mujoco_mapping import v1_observation
+from sonar_env.integrations.diff_drive import DiffDrive, diff_drive_mjcf
+from sonar_env.integrations.mujoco import MujocoSonar, scene_to_mjcf
+from sonar_env.layouts import box_walls
+from sonar_env.mapping import WorldGrid
+from sonar_env.robot import ActionV1, target_v1
+
+#: The room (1.8 x 1.6 m), its poles (from the start, the pole at (1.22, 1.0) hides behind
+#: the one at (1.15, 1.0)) and a box in a corner.
+ROOM = (0.2, 0.2, 2.0, 1.8)
+POLES = [(1.15, 1.00), (1.22, 1.00), (1.10, 0.88), (1.25, 1.30), (1.30, 0.62)]
+BOX = (1.60, 1.35, 1.80, 1.60)
+START = Pose(0.55, 1.0, 0.0)
+WORLD = WorldGrid(2.2, 2.0, 0.025)
+
+
+def build() -> tuple[Any, Any, Scene]:
+    """The MuJoCo model and data of the room with the robot, and the room's Scene."""
+    scene = Scene(POLES, walls=box_walls(ROOM))
+    body, actuators = diff_drive_mjcf(START)
+    xml = scene_to_mjcf(scene, floor=WORLD, boxes=[BOX], bodies=body, actuators=actuators)
+    # A camera above the room, for the figure.
+    xml = xml.replace(
+        "<worldbody>",
+        '<worldbody>\n    <camera name="top" pos="1.1 -0.6 2.6" xyaxes="1 0 0 0 0.82 0.57"/>',
+    )
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return model, data, scene
+
+
+def run(policy_name: str, max_actions: int, out: Path) -> int:
+    """Map the room with a v1 policy; print the score; write the figure."""
+    wall = time.perf_counter()
+    model, data, scene = build()
+    sonar = MujocoSonar(model, data, site="sonar_bar", world=WORLD, rng=np.random.default_rng(0))
+    robot = DiffDrive(model, data)
+    policy = load_policy(policy_name, task="room")
+    path, odometry = [robot.true_pose(data)], [robot.odometry]
+
+    def step(d: Any) -> None:
+        sonar.update(d)
+
+    robot.settle(data, 0.3, on_step=step)
+    actions: list[str] = []
+    start = True
+    for _ in range(max_actions):
+        # Wait for a reading taken where the robot now stands, then ask the policy.
+        seen = sonar.readings
+        while sonar.readings < seen + 2:
+            robot.settle(data, model.opt.timestep, on_step=step)
+        obs = v1_observation(sonar.map, robot.odometry)
+        action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
+        start = False
+        a = ActionV1(int(np.asarray(action).reshape(-1)[0]))
+        actions.append(a.name)
+        if a is ActionV1.STOP:
+            break
+        if a is not ActionV1.ACQUIRE:
+            robot.drive_to(data, target_v1(robot.odometry, a), on_step=step)
+        path.append(robot.true_pose(data))
+        odometry.append(robot.odometry)
+    score = sonar.score(data, tolerance=0.03)
+    truth = robot.true_pose(data)
+    error = math.hypot(truth.x - robot.odometry.x, truth.y - robot.odometry.y)
+    print(
+        f"map score: {int(score.resolved.sum())}/{len(score.resolved)} poles resolved, "
+        f"{score.false_positives} false positives, exact map {score.exact}"
+    )
+    print(
+        f"{len(actions)} actions ({', '.join(actions)}); {sonar.readings} readings in "
+        f"{data.time:.1f} s simulated ({time.perf_counter() - wall:.1f} s wall); "
+        f"odometry error {100 * error:.1f} cm"
+    )
+    figure(model, data, sonar, scene, path, odometry, out)
+    print(f"figure: {out}")
+    return 0
+
+
+def figure(
+    model: Any,
+    data: Any,
+    sonar: MujocoSonar,
+    scene: Scene,
+    path: list[Pose],
+    odometry: list[Pose],
+    out: Path,
+) -> None:
+    """A strip: the MuJoCo view, the map against the truth, the exported OccupancyGrid."""
+    panels = 3
+    image = None
+    try:
+        renderer = mujoco.Renderer(model, 480, 640)
+        renderer.update_scene(data, camera="top")
+        image = renderer.render()
+        renderer.close()
+    except Exception as exc:  # no OpenGL here (set MUJOCO_GL=egl): draw the other two
+        print(f"no MuJoCo render ({type(exc).__name__}): set MUJOCO_GL=egl for the first panel")
+        panels = 2
+    fig, axes = plt.subplots(1, panels, figsize=(5.2 * panels, 4.8))
+    axes = list(np.atleast_1d(axes))
+    if image is not None:
+        ax = axes.pop(0)
+        ax.imshow(image)
+        ax.set_title("MuJoCo: the robot in the room")
+        ax.axis("off")
+    w = sonar.map.world
+    extent = (w.origin[0], w.origin[0] + w.width, w.origin[1], w.origin[1] + w.height)
+    ax = axes[0]
+    ax.imshow(sonar.map.probability, origin="lower", extent=extent, cmap="gray_r", vmin=0, vmax=1)
+    truth = scene.centers
+    resolved = sonar.score(data, tolerance=0.03).resolved
+    ax.scatter(
+        *truth[resolved].T, s=80, facecolors="none", edgecolors="tab:green", label="pole, found"
+    )
+    ax.scatter(
+        *truth[~resolved].T, s=80, facecolors="none", edgecolors="tab:red", label="pole, missed"
+    )
+    for wl in scene.walls:
+        ax.plot(*zip(wl.start, wl.end, strict=True), color="tab:brown", lw=2)
+    bx = [BOX[0], BOX[2], BOX[2], BOX[0], BOX[0]]
+    by = [BOX[1], BOX[1], BOX[3], BOX[3], BOX[1]]
+    ax.plot(bx, by, color="tab:brown", lw=2)
+    ax.plot(
+        [p.x for p in path], [p.y for p in path], "-", color="tab:blue", lw=1, label="bar (true)"
+    )
+    ax.plot(
+        [p.x for p in odometry],
+        [p.y for p in odometry],
+        ":",
+        color="tab:orange",
+        lw=1,
+        label="bar (odometry)",
+    )
+    ax.set_title("sonar map against the truth")
+    ax.set_xlim(ROOM[0] - 0.1, ROOM[2] + 0.1)
+    ax.set_ylim(ROOM[1] - 0.1, ROOM[3] + 0.1)
+    ax.set_aspect("equal")
+    ax.legend(loc="lower right", fontsize=7)
+    grid = sonar.map.to_occupancy_grid()
+    cells = np.asarray(grid["data"]).reshape(grid["height"], grid["width"]).astype(float)
+    cells[cells < 0] = np.nan
+    ax = axes[1]
+    ax.imshow(cells, origin="lower", extent=extent, cmap="viridis", vmin=0, vmax=100)
+    ax.set_title("nav_msgs/OccupancyGrid (0-100; unknown blank)")
+    ax.set_xlim(ROOM[0] - 0.1, ROOM[2] + 0.1)
+    ax.set_ylim(ROOM[1] - 0.1, ROOM[3] + 0.1)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+
+
+def main() -> int:
+    """Parse the two options and run."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--policy",
+        default="heuristic",
+        help="a v1 policy of agents.load_policy: heuristic, nbv, ppo, ... (default heuristic)",
+    )
+    parser.add_argument(
+        "--actions", type=int, default=30, help="most actions the policy may take (default 30)"
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/mujoco_diff_drive.png"),
+        help="where the figure goes (default runs/mujoco_diff_drive.png)",
+    )
+    args = parser.parse_args()
+    if args.actions < 1:
+        raise SystemExit("sonar-env: error: --actions must be at least 1")
+    return run(args.policy, args.actions, args.out)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,395 @@
+"""Scan-to-map alignment: correct the odometry pose of a reading before it is fused.
+
+With odometry noise the believed pose drifts from the true one, and a reading fused at the
+believed pose smears the map: 2 degrees of heading error move a pole 0.6 m ahead by 2 cm,
+most of the scoring tolerance. Two aligners:
+
+* :func:`align_points` (the envs' choice): a coarse correlative search of the reading's
+  detections against the world points of earlier detections (a window wide enough for a
+  3-sigma heading error, where nearest-neighbour pairing would pair with the wrong pole),
+  then point-to-point ICP (Besl & McKay 1992) from the best candidate, linearised and
+  solved with a Gaussian prior on the correction (damped Gauss-Newton, repeated), so that
+  an uninformative reading keeps the odometry. It works below the map's 2.5 cm cell.
+* :func:`align`: correlative scan matching (Olson 2009, "Real-time correlative scan
+  matching") against the occupancy grid, an exhaustive search of a small window; kept for
+  maps without a point history, its precision is the cell's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sonar_env._jit import jit
+from sonar_env.geometry import Pose, wrap_angle
+from sonar_env.mapping import WorldGrid
+
+
+@dataclass(frozen=True)
+class AlignmentConfig:
+    """The search window and the prior of scan-to-map alignment.
+
+    Attributes:
+        window_xy: Half-width of the translation search, metres.
+        step_xy: Translation step, metres.
+        window_heading: Half-width of the heading search, radians.
+        step_heading: Heading step, radians.
+        sigma_xy: Prior std of the odometry's translation error per move, metres.
+        sigma_heading: Prior std of its heading error per move, radians.
+        blur: Std of the Gaussian a detection is spread over the map with, metres.
+        min_detections: Readings with fewer detections are fused at the odometry pose.
+    """
+
+    window_xy: float = 0.025
+    step_xy: float = 0.005
+    window_heading: float = math.radians(4.0)
+    step_heading: float = math.radians(1.0)
+    sigma_xy: float = 0.015
+    sigma_heading: float = math.radians(3.0)
+    blur: float = 0.015
+    min_detections: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("window_xy", "step_xy", "window_heading", "step_heading", "sigma_xy", "sigma_heading", "blur"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"AlignmentConfig.{name} must be positive, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class PointAlignmentConfig:
+    """The matching gate, the prior and the iterations of :func:`align_points`.
+
+    Attributes:
+        search_xy: Half-width of the coarse translation search, metres.
+        search_heading: Half-width of the coarse heading search, radians.
+        search_sigma: Std of the Gaussian kernel the coarse search scores a pairing with, m.
+        gate: A detection is paired with the nearest earlier point within this distance, m.
+        sigma_point: Std of a detection's position error, metres (weighs the data).
+        sigma_xy: Prior std of the odometry's translation error per move, metres.
+        sigma_heading: Prior std of its heading error per move, radians.
+        iterations: Gauss-Newton steps (pairs are re-found after each).
+        min_pairs: Readings with fewer paired detections keep the odometry pose.
+    """
+
+    search_xy: float = 0.02
+    search_heading: float = math.radians(8.0)
+    search_sigma: float = 0.015
+    gate: float = 0.03
+    sigma_point: float = 0.008
+    sigma_xy: float = 0.015
+    sigma_heading: float = math.radians(3.0)
+    iterations: int = 6
+    min_pairs: int = 1
+
+    def __post_init__(self) -> None:
+        for name in (
+            "search_xy",
+            "search_heading",
+            "search_sigma",
+            "gate",
+            "sigma_point",
+            "sigma_xy",
+            "sigma_heading",
+        ):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PointAlignmentConfig.{name} must be positive, got {getattr(self, name)}")
+        if self.iterations < 1 or self.min_pairs < 1:
+            raise ValueError("PointAlignmentConfig.iterations and min_pairs must be >= 1")
+
+
+def align_points(
+    pose: Pose,
+    detections: NDArray[np.float64],
+    points: NDArray[np.float64],
+    config: PointAlignmentConfig | None = None,
+) -> Pose:
+    """The pose that best lays ``detections`` over earlier detections ``points``.
+
+    Args:
+        pose: The odometry (believed) pose of the reading.
+        detections: The reading's detections in the bar frame, shape (k, 2).
+        points: World positions of earlier detections, shape (m, 2).
+        config: Gate, prior and iterations.
+
+    Returns:
+        The corrected pose; ``pose`` itself when too few detections pair with a point.
+    """
+    c = config or PointAlignmentConfig()
+    d = np.ascontiguousarray(detections, dtype=np.float64).reshape(-1, 2)
+    q = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(d) == 0 or len(q) == 0:
+        return pose
+    x, y, h = _coarse(
+        pose.x,
+        pose.y,
+        pose.heading,
+        d,
+        q,
+        c.search_xy,
+        c.search_heading,
+        c.search_sigma,
+        c.sigma_xy,
+        c.sigma_heading,
+    )
+    out = _icp(
+        x,
+        y,
+        h,
+        pose.x,
+        pose.y,
+        pose.heading,
+        d,
+        q,
+        c.gate,
+        c.sigma_point,
+        c.sigma_xy,
+        c.sigma_heading,
+        c.iterations,
+        c.min_pairs,
+    )
+    if out[3] == 0.0:
+        return pose
+    return Pose(float(out[0]), float(out[1]), wrap_angle(float(out[2])))
+
+
+@jit
+def _coarse(
+    px: float,
+    py: float,
+    ph: float,
+    det: NDArray[np.float64],
+    pts: NDArray[np.float64],
+    wxy: float,
+    wh: float,
+    sigma: float,
+    sigma_xy: float,
+    sigma_h: float,
+) -> tuple[float, float, float]:  # pragma: no cover (compiled)
+    """The best pose of a grid over the window: kernel-scored pairings minus the prior."""
+    nt = 2
+    sxy = wxy / nt
+    sh = math.radians(0.5)
+    nh = int(round(wh / sh))
+    inv = 1.0 / (2.0 * sigma * sigma)
+    bx, by, bh = px, py, ph
+    best = -1e300
+    for ih in range(-nh, nh + 1):
+        dh = ih * sh
+        c = math.cos(ph + dh)
+        s = math.sin(ph + dh)
+        for ix in range(-nt, nt + 1):
+            for iy in range(-nt, nt + 1):
+                dx = ix * sxy
+                dy = iy * sxy
+                score = 0.0
+                for k in range(det.shape[0]):
+                    wx = px + dx + c * det[k, 0] - s * det[k, 1]
+                    wy = py + dy + s * det[k, 0] + c * det[k, 1]
+                    m = 0.0
+                    for j in range(pts.shape[0]):
+                        v = math.exp(-((pts[j, 0] - wx) ** 2 + (pts[j, 1] - wy) ** 2) * inv)
+                        m = max(m, v)
+                    score += m
+                # Unit weight per detection against the prior's log-density.
+                score -= 0.5 * ((dx * dx + dy * dy) / (sigma_xy * sigma_xy) + dh * dh / (sigma_h * sigma_h))
+                if score > best:
+                    best = score
+                    bx, by, bh = px + dx, py + dy, ph + dh
+    return bx, by, bh
+
+
+@jit
+def _icp(
+    x0: float,
+    y0: float,
+    h0: float,
+    px: float,
+    py: float,
+    ph: float,
+    det: NDArray[np.float64],
+    pts: NDArray[np.float64],
+    gate: float,
+    sigma_point: float,
+    sigma_xy: float,
+    sigma_h: float,
+    iterations: int,
+    min_pairs: int,
+) -> NDArray[np.float64]:  # pragma: no cover (compiled)
+    """Damped Gauss-Newton ICP in (x, y, heading) from (x0, y0, h0), the prior centred on
+    the odometry (px, py, ph); returns (x, y, heading, converged)."""
+    x, y, h = x0, y0, h0
+    wd = 1.0 / (sigma_point * sigma_point)
+    g2 = gate * gate
+    ok = 0.0
+    for _ in range(iterations):
+        c = math.cos(h)
+        s = math.sin(h)
+        # Normal equations of the data term plus the prior on (x, y, h) - odometry.
+        A = np.zeros((3, 3))
+        b = np.zeros(3)
+        A[0, 0] = 1.0 / (sigma_xy * sigma_xy)
+        A[1, 1] = A[0, 0]
+        A[2, 2] = 1.0 / (sigma_h * sigma_h)
+        b[0] = -A[0, 0] * (x - px)
+        b[1] = -A[1, 1] * (y - py)
+        b[2] = -A[2, 2] * (h - ph)
+        pairs = 0
+        for k in range(det.shape[0]):
+            rx = c * det[k, 0] - s * det[k, 1]
+            ry = s * det[k, 0] + c * det[k, 1]
+            wx = x + rx
+            wy = y + ry
+            best = g2
+            bi = -1
+            for j in range(pts.shape[0]):
+                dd = (pts[j, 0] - wx) ** 2 + (pts[j, 1] - wy) ** 2
+                if dd < best:
+                    best = dd
+                    bi = j
+            if bi < 0:
+                continue
+            pairs += 1
+            ex = pts[bi, 0] - wx
+            ey = pts[bi, 1] - wy
+            # d(world point)/d(x, y, h) = (1, 0, -ry), (0, 1, rx).
+            A[0, 0] += wd
+            A[1, 1] += wd
+            A[0, 2] += -wd * ry
+            A[1, 2] += wd * rx
+            A[2, 2] += wd * (ry * ry + rx * rx)
+            b[0] += wd * ex
+            b[1] += wd * ey
+            b[2] += wd * (-ry * ex + rx * ey)
+        if pairs < min_pairs:
+            break
+        A[2, 0] = A[0, 2]
+        A[2, 1] = A[1, 2]
+        step = np.linalg.solve(A, b)
+        x += step[0]
+        y += step[1]
+        h += step[2]
+        ok = 1.0
+    out = np.empty(4)
+    out[0] = x
+    out[1] = y
+    out[2] = h
+    out[3] = ok
+    return out
+
+
+def align(
+    pose: Pose,
+    detections: NDArray[np.float64],
+    log_odds: NDArray[np.float64],
+    world: WorldGrid,
+    occupied: float,
+    config: AlignmentConfig | None = None,
+) -> Pose:
+    """The pose correction that best lays ``detections`` over the map's occupied cells.
+
+    Args:
+        pose: The odometry (believed) pose of the reading.
+        detections: The reading's detections in the bar frame, shape (k, 2).
+        log_odds: The map before this reading, shape (ny, nx) or flat.
+        world: The map's grid.
+        occupied: Log-odds above which a cell is evidence of an obstacle.
+        config: Search window and prior.
+
+    Returns:
+        The corrected pose; ``pose`` itself when the map holds nothing to align to or the
+        reading has too few detections.
+    """
+    c = config or AlignmentConfig()
+    d = np.ascontiguousarray(detections, dtype=np.float64).reshape(-1, 2)
+    if len(d) < c.min_detections:
+        return pose
+    ny, nx = world.shape
+    best = _search(
+        np.ascontiguousarray(log_odds, dtype=np.float64).reshape(-1),
+        nx,
+        ny,
+        world.origin[0],
+        world.origin[1],
+        world.resolution,
+        occupied,
+        pose.x,
+        pose.y,
+        pose.heading,
+        d,
+        c.window_xy,
+        c.step_xy,
+        c.window_heading,
+        c.step_heading,
+        c.sigma_xy,
+        c.sigma_heading,
+        c.blur,
+    )
+    if best[3] <= 0.0:
+        return pose
+    return Pose(pose.x + best[0], pose.y + best[1], wrap_angle(pose.heading + best[2]))
+
+
+@jit
+def _search(
+    log_odds: NDArray[np.float64],
+    nx: int,
+    ny: int,
+    x0: float,
+    y0: float,
+    res: float,
+    occupied: float,
+    px: float,
+    py: float,
+    ph: float,
+    det: NDArray[np.float64],
+    wxy: float,
+    sxy: float,
+    wh: float,
+    sh: float,
+    sigma_xy: float,
+    sigma_h: float,
+    blur: float,
+) -> NDArray[np.float64]:  # pragma: no cover (compiled)
+    """Exhaustive search of the window; returns (dx, dy, dheading, evidence) of the best."""
+    nt = int(round(wxy / sxy))
+    nh = int(round(wh / sh))
+    inv2b = 1.0 / (2.0 * blur * blur)
+    best = np.zeros(4)
+    best_score = -1e300
+    for ih in range(-nh, nh + 1):
+        dh = ih * sh
+        c = math.cos(ph + dh)
+        s = math.sin(ph + dh)
+        for ix in range(-nt, nt + 1):
+            dx = ix * sxy
+            for iy in range(-nt, nt + 1):
+                dy = iy * sxy
+                ev = 0.0
+                for k in range(det.shape[0]):
+                    wx = px + dx + c * det[k, 0] - s * det[k, 1]
+                    wy = py + dy + s * det[k, 0] + c * det[k, 1]
+                    cx = int(math.floor((wx - x0) / res))
+                    cy = int(math.floor((wy - y0) / res))
+                    for jy in range(cy - 1, cy + 2):
+                        if jy < 0 or jy >= ny:
+                            continue
+                        for jx in range(cx - 1, cx + 2):
+                            if jx < 0 or jx >= nx:
+                                continue
+                            lo = log_odds[jy * nx + jx]
+                            if lo > occupied:
+                                ex = x0 + (jx + 0.5) * res - wx
+                                ey = y0 + (jy + 0.5) * res - wy
+                                ev += lo * math.exp(-(ex * ex + ey * ey) * inv2b)
+                prior = 0.5 * ((dx * dx + dy * dy) / (sigma_xy * sigma_xy) + dh * dh / (sigma_h * sigma_h))
+                score = ev - prior
+                if score > best_score:
+                    best_score = score
+                    best[0] = dx
+                    best[1] = dy
+                    best[2] = dh
+                    best[3] = ev
+    return best

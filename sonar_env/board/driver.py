@@ -1,0 +1,868 @@
+"""The board as an acquisition backend: the host side of docs/board-protocol.md over pyserial.
+
+:class:`BoardBackend` opens the port (exclusively), lets the board reset on DTR and waits
+for its READY, reads its HELLO (the rig), then serves :meth:`~BoardBackend.acquire` with
+full-matrix captures. Every wait is on the monotonic clock; corrupt frames are dropped by
+the CRC and counted; lost chunks of a capture are read again (READ, no new firing); an
+unanswered request is sent again up to ``retries`` times; an unplugged port is reopened
+with back-off. A capture is returned only when every chunk arrived, under the request's
+sequence number and one capture id: never a stale or mixed one.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, cast
+
+import numpy as np
+import serial
+from numpy.typing import NDArray
+
+from sonar_env.acoustics.simulator import noise_key
+from sonar_env.backends.base import Acquisition, AcquisitionBackend
+from sonar_env.board import messages as msg
+from sonar_env.board.errors import (
+    BoardCommandError,
+    BoardDisconnected,
+    BoardError,
+    BoardProtocolError,
+    BoardRigMismatch,
+    BoardTimeout,
+    BoardUnsupported,
+    FrameError,
+)
+from sonar_env.board.messages import ErrorCode
+from sonar_env.board.protocol import (
+    MAX_PAYLOAD,
+    PROTOCOL_VERSION,
+    Frame,
+    FrameDecoder,
+    MessageType,
+    encode,
+    from_board,
+)
+from sonar_env.geometry import Pose
+from sonar_env.scene import Scene
+from sonar_env.scene_io import scene_from_json, scene_to_json
+
+#: The LaunchPad UART's rate (the CDC port ignores it; a real UART needs it).
+DEFAULT_BAUD = 921_600
+#: How long one read may block before the deadline is checked again.
+_POLL_S = 0.01
+#: Longest wait for more bytes of a reply under way before decoding what has come.
+_BATCH_S = 0.006
+#: Reads below this many bytes mean the line trickles: wait (select) before reading.
+_SMALL_READ = 512
+#: A read below this many bytes, with a reply under way, waits for more (``_BATCH_S``).
+_TINY_READ = 128
+
+
+class _Unplugged(Exception):
+    """The port failed under a read or write (internal: turned into a reconnect)."""
+
+
+@dataclass
+class LinkStats:
+    """Counters of one :class:`BoardBackend` (reset with ``stats = LinkStats()``).
+
+    Attributes:
+        requests: Request frames sent (retries included).
+        retries: Requests sent again after no (or an incomplete) answer.
+        chunks_reread: DATA chunks asked for again with READ.
+        stale_frames: Good frames dropped for a foreign sequence number or capture.
+        reconnects: Times the port was reopened after failing.
+        board_resets: READY frames seen after the handshake (the board restarted).
+        bytes_received: Bytes read from the port.
+        bytes_sent: Bytes written to the port.
+        wait_s: Seconds spent blocked waiting for bytes (the rest of a call is host work).
+        last_write_at: ``time.perf_counter()`` when the last request was written.
+        last_read_at: ``time.perf_counter()`` when bytes last arrived.
+    """
+
+    requests: int = 0
+    retries: int = 0
+    chunks_reread: int = 0
+    stale_frames: int = 0
+    reconnects: int = 0
+    board_resets: int = 0
+    bytes_received: int = 0
+    bytes_sent: int = 0
+    wait_s: float = 0.0
+    last_write_at: float = 0.0
+    last_read_at: float = 0.0
+
+
+class BoardBackend(AcquisitionBackend):
+    """Full-matrix captures from the MSP432 sonar board (or its emulator) over serial.
+
+    Example:
+        >>> with BoardBackend("/dev/ttyACM0") as bb:  # doctest: +SKIP
+        ...     bb.check_sensing_matrix(H)
+        ...     echoes = bb.acquire(Pose()).echoes  # (4, 4, 1024) ADC counts
+
+    Args:
+        url: Anything ``serial.serial_for_url`` opens: a device path (``/dev/ttyACM0``,
+            ``COM3``), ``hwgrep://VID:PID``, ``loop://``, a pty, ``socket://host:port``.
+        timeout: Seconds to wait for the first frame of a reply before sending the
+            request again (a silent board raises :class:`BoardTimeout` after
+            ``(retries + 1) * timeout``).
+        retries: Requests sent again per call after a timeout or a lost chunk.
+        baud: UART rate; the board's is 921,600 (a USB CDC port ignores it).
+        exclusive: Lock the port (POSIX ``flock``) so that no second program shares it.
+        reset: Pulse DTR on open (boards wired for it restart) and wait for READY.
+        ready_timeout: Seconds to wait for READY after reopening an unplugged port (the
+            first open does not wait: HELLO is sent at once, and again after a READY).
+        reconnect_timeout: Seconds to keep reopening an unplugged port (default:
+            ``timeout``); a reopened port must send READY before anything is written to it.
+        max_payload: Longest frame payload accepted (bounds the receive buffer).
+
+    Attributes:
+        url: The port's URL.
+        hello: The board's HELLO (versions, identity, rig) from the handshake.
+        stats: Link counters (:class:`LinkStats`).
+
+    Raises:
+        BoardDisconnected: If the port cannot be opened (the message says why: missing,
+            busy, permissions).
+        BoardTimeout: If the board does not answer HELLO.
+        BoardProtocolError: If it speaks another protocol version.
+    """
+
+    nondeterministic = True
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        timeout: float = 2.0,
+        retries: int = 3,
+        baud: int = DEFAULT_BAUD,
+        exclusive: bool = True,
+        reset: bool = True,
+        ready_timeout: float = 0.5,
+        reconnect_timeout: float | None = None,
+        max_payload: int = MAX_PAYLOAD,
+    ) -> None:
+        if not (math.isfinite(timeout) and timeout > 0):
+            raise ValueError(f"timeout must be a positive number of seconds, got {timeout}")
+        if int(retries) != retries or retries < 0:
+            raise ValueError(f"retries must be a non-negative integer, got {retries}")
+        if int(baud) != baud or baud <= 0:
+            raise ValueError(f"baud must be a positive integer, got {baud}")
+        if not (math.isfinite(ready_timeout) and ready_timeout >= 0):
+            raise ValueError(f"ready_timeout must be >= 0 seconds, got {ready_timeout}")
+        self.url = url
+        self.timeout = float(timeout)
+        self.retries = int(retries)
+        self.baud = int(baud)
+        self.exclusive = exclusive
+        self.reset = reset
+        self.ready_timeout = float(ready_timeout)
+        self.reconnect_timeout = float(timeout if reconnect_timeout is None else reconnect_timeout)
+        self.stats = LinkStats()
+        self._decoder = FrameDecoder(max_payload)
+        self._pending: deque[Frame] = deque()
+        self._port: serial.SerialBase | None = None
+        self._fd: int | None = None
+        self._trickling = False
+        self._seq = 0
+        self._last_capture_id = 0
+        self._pose_sent: Pose | None = None
+        self._config_set: msg.Config | None = None
+        self._restarted = False
+        self.hello: msg.Hello
+        self._open_port()
+        try:
+            self._handshake(require_ready=False)
+        except BaseException:
+            self._close_port()
+            raise
+
+    # ------------------------------------------------------------------ rig
+    @property
+    def is_emulator(self) -> bool:
+        """True when the HELLO says this is the emulator (SET_POSE etc. are served)."""
+        return self.hello.is_emulator
+
+    @property
+    def board_id(self) -> str:
+        """The board's 64-bit identity as 16 hex digits."""
+        return f"{self.hello.board_id:016x}"
+
+    def _apply_hello(self, hello: msg.Hello) -> None:
+        self.hello = hello
+        self.n_tx = self.n_rx = hello.n_transducers
+        self.n_samples = hello.n_samples
+        self.sample_rate = float(hello.sample_rate_hz)
+
+    def check_sensing_matrix(self, H: Any) -> None:
+        """Refuse a sensing matrix made for another rig, before any acquisition.
+
+        Args:
+            H: A :class:`recon.SensingMatrix` (anything with ``n_tx``, ``n_rx``,
+                ``n_samples``, ``sample_rate``).
+
+        Raises:
+            BoardRigMismatch: On a channel, sample-count or sample-rate mismatch, saying
+                what the board does and how to make the two agree.
+        """
+        problems = []
+        if (H.n_tx, H.n_rx) != (self.n_tx, self.n_rx):
+            problems.append(
+                f"channels: board {self.n_tx} tx x {self.n_rx} rx, matrix {H.n_tx} x {H.n_rx}"
+            )
+        if H.n_samples != self.n_samples:
+            problems.append(f"samples: board {self.n_samples}, matrix {H.n_samples}")
+        if not math.isclose(float(H.sample_rate), self.sample_rate, rel_tol=1e-9):
+            problems.append(
+                f"sample rate: board {self.sample_rate:g} Hz, matrix {float(H.sample_rate):g} Hz"
+            )
+        if problems:
+            raise BoardRigMismatch(
+                f"the sensing matrix does not fit board {self.board_id} on {self.url} ("
+                + "; ".join(problems)
+                + "): configure the board to match (BoardBackend.configure) or calibrate a "
+                "matrix on this board"
+            )
+
+    # ------------------------------------------------------------------ port
+    def _open_port(self) -> None:
+        try:
+            port = serial.serial_for_url(
+                self.url,
+                baudrate=self.baud,
+                timeout=_POLL_S,
+                write_timeout=self.timeout,
+                exclusive=self.exclusive,
+                do_not_open=True,
+            )
+            port.open()
+        except (serial.SerialException, OSError) as exc:
+            raise BoardDisconnected(_open_hint(self.url, exc)) from exc
+        self._port = port
+        # POSIX ports are read on their descriptor (see _read_some); pyserial keeps it
+        # non-blocking.
+        self._fd = port.fileno() if os.name == "posix" and isinstance(port, serial.Serial) else None
+        self._decoder.clear()
+        self._pending.clear()
+
+    def _close_port(self) -> None:
+        port, self._port = self._port, None
+        if port is not None:
+            try:
+                port.close()
+            except (serial.SerialException, OSError):
+                pass  # closing a port that is already gone
+
+    def close(self) -> None:
+        """Close the port (idempotent)."""
+        self._close_port()
+
+    def __enter__(self) -> BoardBackend:
+        return self
+
+    def _pulse_dtr(self) -> None:
+        assert self._port is not None
+        try:
+            # DTR low then high: the LaunchPad-style reset line restarts the firmware.
+            self._port.dtr = False
+            time.sleep(0.01)
+            self._port.dtr = True
+        except (serial.SerialException, OSError, ValueError):
+            pass  # a pty or a socket has no DTR line
+
+    def _handshake(self, *, require_ready: bool, expect_id: int | None = None) -> None:
+        """Reset (DTR), read HELLO (again after READY); check the version and (on reconnect) id.
+
+        HELLO goes out at once: a board that does not restart on DTR answers it; one that
+        restarts may lose it while booting, so after its READY the request is sent again
+        (without spending a retry). After a reconnect nothing is written before READY, so a
+        recycled device name (another pty) is never written to.
+        """
+        assert self._port is not None
+        if self.reset or require_ready:
+            # pyserial's open() flushed the input already; what arrives from here on is the
+            # reset's (garbage, then READY), which the framer sorts out.
+            self._pulse_dtr()
+        if require_ready and not self._wait_ready(time.monotonic() + self.ready_timeout):
+            raise BoardTimeout(f"no READY from the board on {self.url} after reopening it")
+        hello = msg.Hello.unpack(self._hello_exchange())
+        if hello.protocol_major != PROTOCOL_VERSION:
+            raise BoardProtocolError(
+                f"the board on {self.url} speaks protocol v{hello.protocol_major}, this driver "
+                f"v{PROTOCOL_VERSION}: update the firmware or sonar-env so that they match"
+            )
+        if expect_id is not None and hello.board_id != expect_id:
+            raise BoardProtocolError(
+                f"a different board ({hello.board_id:016x}, not {expect_id:016x}) answered on "
+                f"{self.url} after reconnecting: check which board is plugged in, then open a "
+                "new BoardBackend"
+            )
+        self._apply_hello(hello)
+        self._after_reset()
+
+    def _after_reset(self) -> None:
+        """Forget what a board reset lost; put the user's configuration back."""
+        self._restarted = False
+        self._last_capture_id = 0
+        self._pose_sent = None
+        if self._config_set is not None:
+            self._apply_config(self._config_set)
+
+    def _hello_exchange(self) -> bytes:
+        seqs = {self._send(MessageType.HELLO, b"")}
+        deadline = time.monotonic() + self.timeout
+        tries, free_resend = 1, False
+        while True:
+            frame = self._next_frame(deadline)
+            if frame is None:
+                if not free_resend:
+                    if tries > self.retries:
+                        raise self._timeout(MessageType.HELLO, tries)
+                    tries += 1
+                    self.stats.retries += 1
+                free_resend = False
+                seqs.add(self._send(MessageType.HELLO, b""))
+                deadline = time.monotonic() + self.timeout
+                continue
+            if frame.type == MessageType.READY:
+                self._check_ready(frame)
+                # The board (re)booted: a HELLO sent during its boot may be lost. A reply to
+                # any of our HELLOs that follows READY is the booted board's.
+                free_resend = True
+                deadline = min(deadline, time.monotonic() + 0.25)
+                continue
+            if frame.seq not in seqs:
+                self.stats.stale_frames += 1
+                continue
+            if frame.type == MessageType.ERROR:
+                self._raise_error(frame, MessageType.HELLO)
+            if frame.type == MessageType.HELLO_REPLY:
+                return frame.payload
+            self.stats.stale_frames += 1
+
+    def _check_ready(self, frame: Frame) -> None:
+        try:
+            ready = msg.Ready.unpack(frame.payload)
+        except FrameError:
+            return
+        if ready.protocol_major != PROTOCOL_VERSION:
+            raise BoardProtocolError(
+                f"the board on {self.url} speaks protocol v{ready.protocol_major}, this "
+                f"driver v{PROTOCOL_VERSION}: update the firmware or sonar-env"
+            )
+
+    def _wait_ready(self, deadline: float) -> bool:
+        while (frame := self._next_frame(deadline)) is not None:
+            if frame.type == MessageType.READY:
+                self._check_ready(frame)
+                return True
+            self.stats.stale_frames += 1
+        return False
+
+    def _reconnect(self, cause: BaseException) -> None:
+        """Reopen the port with back-off until it answers, or raise BoardDisconnected."""
+        self._close_port()
+        expect = self.hello.board_id
+        deadline = time.monotonic() + self.reconnect_timeout
+        delay = 0.05
+        last: BaseException = cause
+        while True:
+            try:
+                self._open_port()
+                self._handshake(require_ready=True, expect_id=expect)
+            except BoardProtocolError:
+                self._close_port()
+                raise
+            except (BoardError, _Unplugged) as exc:
+                last = exc
+                self._close_port()
+            else:
+                self.stats.reconnects += 1
+                return
+            if time.monotonic() + delay > deadline:
+                raise BoardDisconnected(
+                    f"the board on {self.url} went away ({cause}) and did not come back within "
+                    f"{self.reconnect_timeout:g} s ({last}): check the USB cable and the port "
+                    "name (ls /dev/serial/by-id/), then open a new BoardBackend"
+                ) from cause
+            time.sleep(delay)
+            delay = min(2 * delay, 0.5)
+
+    def _reconnecting(self, call: Any, *args: Any) -> Any:
+        """Run ``call``; if the port fails under it, reconnect once and run it again."""
+        if self._port is None:
+            raise BoardDisconnected(f"the port {self.url} is closed: open a new BoardBackend")
+        try:
+            return call(*args)
+        except _Unplugged as exc:
+            self._reconnect(exc.__cause__ or exc)
+        try:
+            return call(*args)
+        except _Unplugged as exc:
+            self._close_port()
+            raise BoardDisconnected(
+                f"the board on {self.url} went away again right after reconnecting "
+                f"({exc.__cause__ or exc}): check the USB cable and power"
+            ) from exc
+
+    # ------------------------------------------------------------------ frames
+    def _next_seq(self) -> int:
+        self._seq = self._seq % 0xFFFF + 1  # 1..65535; 0 is the board's unsolicited READY
+        return self._seq
+
+    def _send(self, kind: MessageType, payload: bytes) -> int:
+        assert self._port is not None
+        seq = self._next_seq()
+        data = encode(Frame(kind, seq, payload))
+        try:
+            self._port.write(data)
+        except serial.SerialTimeoutException as exc:
+            raise BoardTimeout(
+                f"writing to {self.url} blocked for {self.timeout:g} s: check the flow control "
+                "and that the board reads its UART"
+            ) from exc
+        except (serial.SerialException, OSError) as exc:
+            raise _Unplugged(exc) from exc
+        self.stats.requests += 1
+        self.stats.bytes_sent += len(data)
+        self.stats.last_write_at = time.perf_counter()
+        return seq
+
+    def _next_frame(self, deadline: float, owed: int = 0) -> Frame | None:
+        """The next good frame from the board, or None at ``deadline`` (monotonic).
+
+        Args:
+            deadline: When to give up, ``time.monotonic()`` seconds.
+            owed: Bytes the board still owes in the reply under way (0: none known).
+        """
+        pending = self._pending
+        while not pending:
+            now = time.monotonic()
+            if now >= deadline:
+                return None
+            try:
+                data = self._read_some(deadline - now, owed)
+            except (serial.SerialException, OSError) as exc:
+                raise _Unplugged(exc) from exc
+            if data:
+                self.stats.bytes_received += len(data)
+                self.stats.last_read_at = time.perf_counter()
+                pending.extend(f for f in self._decoder.feed(data) if from_board(f.type))
+        frame = pending.popleft()
+        if frame.type == MessageType.READY and hasattr(self, "hello"):
+            # The board restarted under us: its configuration and held capture are gone.
+            self.stats.board_resets += 1
+            self._restarted = True
+        return frame
+
+    def _read_some(self, timeout_s: float, owed: int) -> bytes:
+        """What the port has, waiting up to ``min(timeout_s, _POLL_S)`` for a first byte.
+
+        A POSIX port is read with ``select`` and ``os.read`` on its descriptor: a few
+        microseconds per wake-up, where pyserial's ``read`` costs tens. While a reply is
+        under way (``owed``), a small read waits up to ``_BATCH_S`` for company, so a link
+        that delivers a USB packet at a time costs fewer wake-ups. Time spent waiting is
+        added to ``stats.wait_s``.
+        """
+        port = self._port
+        assert port is not None
+        fd = self._fd
+        if fd is None:  # loop://, socket://, Windows: pyserial's portable calls
+            n = port.in_waiting
+            if n:
+                return bytes(port.read(n))
+            t0 = time.perf_counter()
+            first = bytes(port.read(1))
+            if first:
+                first += port.read(port.in_waiting)
+            self.stats.wait_s += time.perf_counter() - t0
+            return first
+        # pyserial sets VMIN = VTIME = 0: an empty read is "nothing yet" (select tells a
+        # gone device: readable, yet empty). After a short read the line is trickling, so
+        # wait first rather than read for nothing.
+        data = b""
+        if not self._trickling:
+            try:
+                data = os.read(fd, 65536)
+            except BlockingIOError:
+                pass
+            if data:
+                self._trickling = len(data) < _SMALL_READ
+                return data
+        t0 = time.perf_counter()
+        ready, _, _ = select.select([fd], [], [], min(timeout_s, _POLL_S))
+        if not ready:
+            self.stats.wait_s += time.perf_counter() - t0
+            return b""
+        data = os.read(fd, 65536)
+        if not data:
+            raise serial.SerialException(
+                "the port reports readiness to read but returned no data (device disconnected)"
+            )
+        if owed and len(data) < _TINY_READ:
+            # A USB packet at a time: let a few more come before waking the decoder.
+            time.sleep(min(_BATCH_S, min(owed, _SMALL_READ) * 10 / self.baud))
+            try:
+                data += os.read(fd, 65536)
+            except BlockingIOError:
+                pass
+        self.stats.wait_s += time.perf_counter() - t0
+        self._trickling = len(data) < _SMALL_READ
+        return data
+
+    def _raise_error(self, frame: Frame, kind: MessageType) -> None:
+        err = msg.ErrorReply.unpack(frame.payload)
+        try:
+            name = ErrorCode(err.code).name
+        except ValueError:
+            name = f"code {err.code}"
+        text = f"the board refused {kind.name} ({name}: {err.message})"
+        if err.code == ErrorCode.UNSUPPORTED:
+            raise BoardUnsupported(
+                text + ": this request is served by the emulator only, or needs newer firmware",
+                err.code,
+                err.request,
+            )
+        hints = {
+            ErrorCode.BAD_VALUE: ": check the values against the board's HELLO",
+            ErrorCode.VERSION: ": update the firmware or sonar-env so that they match",
+            ErrorCode.HARDWARE: ": check the transducer wiring and the board's supply",
+            ErrorCode.UNKNOWN_TYPE: ": the firmware is older than this driver; update it",
+        }
+        hint = hints.get(err.code, "")  # type: ignore[call-overload]
+        raise BoardCommandError(text + hint, err.code, err.request)
+
+    def _timeout(self, kind: MessageType, tries: int) -> BoardTimeout:
+        bad = self._decoder.rejected
+        noisy = (
+            f"; {bad} corrupt frames were dropped so far: check the baud rate ({self.baud}) "
+            "and the cable"
+            if bad
+            else ""
+        )
+        return BoardTimeout(
+            f"no {kind.name} reply from the board on {self.url} within {self.timeout:g} s "
+            f"({tries} tries): check that the firmware runs (reset the board), that the port is "
+            f"the board's and that the baud rate is {self.baud}{noisy}"
+        )
+
+    def _request(self, kind: MessageType, payload: bytes, reply: MessageType) -> bytes:
+        """Send an idempotent request; return its reply's payload (retrying on timeout)."""
+        for attempt in range(self.retries + 1):
+            if attempt:
+                self.stats.retries += 1
+            seq = self._send(kind, payload)
+            deadline = time.monotonic() + self.timeout
+            while (frame := self._next_frame(deadline)) is not None:
+                if frame.seq != seq:
+                    self.stats.stale_frames += 1
+                    continue
+                if frame.type == MessageType.ERROR:
+                    if msg.ErrorReply.unpack(frame.payload).code == ErrorCode.BUSY:
+                        break
+                    self._raise_error(frame, kind)
+                if frame.type == reply:
+                    return frame.payload
+                self.stats.stale_frames += 1
+        raise self._timeout(kind, self.retries + 1)
+
+    def request(self, kind: MessageType, payload: bytes, reply: MessageType) -> bytes:
+        """Send one idempotent request and return the payload of its reply.
+
+        Args:
+            kind: The request type.
+            payload: Its payload (see :mod:`sonar_env.board.messages`).
+            reply: The reply type expected.
+
+        Returns:
+            The reply's payload.
+
+        Raises:
+            BoardTimeout: If no reply came after the retries.
+            BoardCommandError: If the board answered ERROR (BoardUnsupported for UNSUPPORTED).
+            BoardDisconnected: If the port went away and did not come back.
+        """
+        return cast(bytes, self._reconnecting(self._request, kind, payload, reply))
+
+    # ------------------------------------------------------------------ commands
+    def status(self) -> msg.Status:
+        """The board's STATUS (uptime, temperature, counters)."""
+        return msg.Status.unpack(self.request(MessageType.STATUS, b"", MessageType.STATUS_REPLY))
+
+    def configuration(self) -> msg.Config:
+        """The configuration the board applies now (an empty CONFIGURE)."""
+        return msg.Config.unpack(self.request(MessageType.CONFIGURE, b"", MessageType.CONFIG))
+
+    def configure(
+        self,
+        *,
+        tx_order: tuple[int, ...] | None = None,
+        burst_cycles: int | None = None,
+        sample_rate: float | None = None,
+        n_samples: int | None = None,
+        gain_db: float | None = None,
+    ) -> msg.Config:
+        """Change the capture configuration (fields left None keep their value).
+
+        The configuration is put back after a reconnect (the reset restores defaults).
+
+        Returns:
+            The configuration applied, as the board reports it.
+
+        Raises:
+            BoardCommandError: If the board refuses a value (BAD_VALUE, with the range).
+        """
+        now = self.configuration()
+        wanted = msg.Config(
+            tuple(tx_order) if tx_order is not None else now.tx_order,
+            int(burst_cycles) if burst_cycles is not None else now.burst_cycles,
+            round(sample_rate) if sample_rate is not None else now.sample_rate_hz,
+            int(n_samples) if n_samples is not None else now.n_samples,
+            round(gain_db * 100) if gain_db is not None else now.gain_centidb,
+        )
+        applied = cast(msg.Config, self._reconnecting(self._apply_config, wanted))
+        self._config_set = wanted
+        return applied
+
+    def _apply_config(self, config: msg.Config) -> msg.Config:
+        applied = msg.Config.unpack(
+            self._request(MessageType.CONFIGURE, config.pack(), MessageType.CONFIG)
+        )
+        hello = msg.Hello.unpack(self._request(MessageType.HELLO, b"", MessageType.HELLO_REPLY))
+        self._apply_hello(hello)
+        return applied
+
+    def set_pose(self, pose: Pose) -> None:
+        """Put the emulated bar at ``pose`` (SET_POSE; emulator only).
+
+        Raises:
+            BoardUnsupported: On a real board (its bar is moved by hand or by a robot).
+        """
+        self.request(
+            MessageType.SET_POSE,
+            msg.SetPose(pose.x, pose.y, pose.heading).pack(),
+            MessageType.ACK,
+        )
+        self._pose_sent = pose
+
+    def set_scene(self, scene: Scene) -> None:
+        """Replace the emulated world (SET_SCENE; emulator only; empty: background capture).
+
+        Raises:
+            BoardUnsupported: On a real board.
+        """
+        self.request(MessageType.SET_SCENE, scene_to_json(scene).encode(), MessageType.ACK)
+
+    def get_scene(self) -> Scene | None:
+        """The emulated world (the ground truth of an emulator recording); None on a board."""
+        if not self.is_emulator:
+            return None
+        return scene_from_json(self.request(MessageType.GET_SCENE, b"", MessageType.SCENE))
+
+    # ------------------------------------------------------------------ captures
+    def acquire(self, pose: Pose, rng: np.random.Generator | None = None) -> Acquisition:
+        """One full-matrix capture, in ADC counts.
+
+        On the emulator, the bar is first moved to ``pose`` (SET_POSE, when it changed), and
+        ``rng``, if given, supplies the capture's noise exactly as the simulator draws it
+        (one 64-bit word), so the emulator and :class:`SimulatedBackend` agree bit for bit.
+        On a real board ``pose`` is bookkeeping and ``rng`` is ignored.
+
+        Raises:
+            BoardTimeout: If the board does not answer after the retries.
+            BoardDisconnected: If the port went away and did not come back.
+            BoardProtocolError: If the board sends a capture of the wrong shape.
+        """
+        key = noise_key(rng) if rng is not None and self.is_emulator else None
+        return cast(Acquisition, self._reconnecting(self._acquire, pose, msg.FULL_MATRIX, key))
+
+    def capture(self, pose: Pose | None = None, *, tx: int | None = None) -> Acquisition:
+        """One capture without a commanded pose (``None``: the bar stays), or of one tx.
+
+        Args:
+            pose: As for :meth:`acquire`; None leaves the emulated bar where it is.
+            tx: Fire only this transmitter (echoes of shape (1, n_rx, n_samples)); None:
+                the full matrix.
+        """
+        if tx is not None and not 0 <= tx < self.n_tx:
+            raise ValueError(f"tx must be a transmitter index in 0..{self.n_tx - 1}, got {tx}")
+        code = msg.FULL_MATRIX if tx is None else tx
+        return cast(Acquisition, self._reconnecting(self._acquire, pose, code, None))
+
+    def _acquire(self, pose: Pose | None, tx: int, key: int | None) -> Acquisition:
+        if self._restarted:
+            self._after_reset()
+        if pose is not None and self.is_emulator and pose != self._pose_sent:
+            self.request(
+                MessageType.SET_POSE,
+                msg.SetPose(pose.x, pose.y, pose.heading).pack(),
+                MessageType.ACK,
+            )
+            self._pose_sent = pose
+        stamp = time.time()
+        header, samples, retries = self._capture(tx, key)
+        n_tx = self.n_tx if tx == msg.FULL_MATRIX else 1
+        echoes = samples.astype(np.float64).reshape(n_tx, self.n_rx, self.n_samples)
+        return Acquisition(
+            echoes=echoes,
+            sample_rate=self.sample_rate,
+            pose=pose,
+            temperature_c=header.temperature_c if self.hello.has_temperature else None,
+            timestamp=stamp,
+            meta={
+                "backend": "board",
+                "board_id": self.board_id,
+                "emulator": self.is_emulator,
+                "url": self.url,
+                "capture_id": header.capture_id,
+                "seq": self._seq,
+                "tx": tx,
+                "retries": retries,
+                "clipped": bool(header.flags & 1),
+            },
+        )
+
+    def _gap_timeout(self) -> float:
+        # Chunks of one reply follow back to back (spec: at most 20 ms of idle line), so a
+        # lost chunk is declared after a few frame times, not after the full timeout.
+        frame_bytes = msg.DataHeader.SIZE + 2 * self.hello.chunk_samples + 16
+        return min(self.timeout, 0.1 + 3 * frame_bytes * 10 / self.baud)
+
+    def _capture(self, tx: int, key: int | None) -> tuple[msg.DataHeader, NDArray[np.int16], int]:
+        """ACQUIRE, collect the chunks, READ the lost ones; retries bounded by ``retries``."""
+        n_tx = self.n_tx if tx == msg.FULL_MATRIX else 1
+        expected = n_tx * self.n_rx * self.n_samples
+        count = -(-expected // self.hello.chunk_samples)
+        payload = msg.Acquire(tx, key).pack()
+        budget = self.retries
+        used = 0
+        gap = self._gap_timeout()
+        frame_bytes = msg.DataHeader.SIZE + 2 * self.hello.chunk_samples + 16
+        while True:
+            seqs = {self._send(MessageType.ACQUIRE, payload)}
+            kind = MessageType.ACQUIRE
+            header: msg.DataHeader | None = None
+            chunks: dict[int, bytes] = {}
+            reply_end = count - 1  # index of the last chunk the current request returns
+            deadline = time.monotonic() + self.timeout
+            while len(chunks) < count:
+                owed = max(1, count - len(chunks)) * frame_bytes
+                frame = self._next_frame(deadline, owed)
+                if frame is not None:
+                    if frame.seq not in seqs:
+                        self.stats.stale_frames += 1
+                        continue
+                    if frame.type == MessageType.ERROR:
+                        code = msg.ErrorReply.unpack(frame.payload).code
+                        if code in (ErrorCode.NO_CAPTURE, ErrorCode.BUSY):
+                            header = None  # the capture is gone: fire again
+                            break
+                        self._raise_error(frame, kind)
+                    if frame.type != MessageType.DATA:
+                        self.stats.stale_frames += 1
+                        continue
+                    header, index = self._take_chunk(frame, header, chunks, count, tx, n_tx)
+                    if len(chunks) == count:
+                        break
+                    if index != reply_end:
+                        deadline = time.monotonic() + gap
+                        continue
+                # The reply ended (or stopped) with chunks missing.
+                if header is None or budget == 0:
+                    break
+                # Read the lost chunks of the held capture again: no new firing.
+                missing = [i for i in range(count) if i not in chunks]
+                budget -= 1
+                used += 1
+                self.stats.retries += 1
+                self.stats.chunks_reread += len(missing)
+                kind, reply_end = MessageType.READ, missing[-1]
+                read = msg.Read(header.capture_id, missing[0], missing[-1] - missing[0] + 1)
+                seqs.add(self._send(MessageType.READ, read.pack()))
+                deadline = time.monotonic() + self.timeout
+            if header is not None and len(chunks) == count:
+                self._last_capture_id = header.capture_id
+                data = b"".join(chunks[i] for i in range(count))
+                samples = np.frombuffer(data, dtype="<i2")
+                if samples.size != expected:
+                    raise BoardProtocolError(
+                        f"capture {header.capture_id} holds {samples.size} samples, the HELLO "
+                        f"promises {expected}: the firmware's chunking is wrong; update it"
+                    )
+                return header, samples, used
+            if budget == 0:
+                raise self._timeout(MessageType.ACQUIRE, used + 1)
+            budget -= 1
+            used += 1
+            self.stats.retries += 1
+
+    def _take_chunk(
+        self,
+        frame: Frame,
+        header: msg.DataHeader | None,
+        chunks: dict[int, bytes],
+        count: int,
+        tx: int,
+        n_tx: int,
+    ) -> tuple[msg.DataHeader | None, int]:
+        """Check one DATA frame against the capture being collected and keep its samples.
+
+        Returns:
+            The capture's header and the chunk's index (-1 for a frame not taken).
+        """
+        try:
+            h = msg.DataHeader.unpack(frame.payload)
+        except FrameError:
+            self.stats.stale_frames += 1
+            return header, -1
+        if h.capture_id == self._last_capture_id and h.capture_id != 0:
+            self.stats.stale_frames += 1  # the previous capture, answered late
+            return header, -1
+        shape = (h.count, h.tx, h.n_tx, h.n_samples)
+        if shape != (count, tx, n_tx, self.n_samples):
+            raise BoardProtocolError(
+                f"the board sent a capture of {h.n_tx} tx x {h.n_samples} samples in {h.count} "
+                f"chunks (tx {h.tx}) for a request of {n_tx} x {self.n_samples} in {count} "
+                "(tx {tx}): the board's configuration changed under the driver; reopen it"
+            )
+        if header is not None and h.capture_id != header.capture_id:
+            raise BoardProtocolError(
+                f"chunks of captures {header.capture_id} and {h.capture_id} under one request: "
+                "the firmware mixes captures; update it"
+            )
+        if h.index >= count:
+            raise BoardProtocolError(f"chunk index {h.index} of a {count}-chunk capture")
+        per = self.hello.chunk_samples
+        want = 2 * min(per, n_tx * self.n_rx * self.n_samples - h.index * per)
+        if len(frame.payload) - msg.DataHeader.SIZE != want:
+            raise BoardProtocolError(
+                f"chunk {h.index} carries {len(frame.payload) - msg.DataHeader.SIZE} sample "
+                f"bytes, not {want}: the firmware's chunking is wrong; update it"
+            )
+        chunks.setdefault(h.index, frame.payload[msg.DataHeader.SIZE :])
+        return header or h, h.index
+
+
+def _open_hint(url: str, exc: BaseException) -> str:
+    text = str(exc)
+    lowered = text.lower()
+    if "permission" in lowered or "errno 13" in lowered:
+        hint = (
+            "add your user to the port's group (Linux: sudo usermod -aG dialout $USER, "
+            "then log in again)"
+        )
+    elif "lock" in lowered or "busy" in lowered or "errno 16" in lowered:
+        hint = "another program holds the port: close it (or pass exclusive=False to share it)"
+    elif "no such file" in lowered or "errno 2" in lowered or "could not open" in lowered:
+        hint = (
+            "check the cable and the port name (Linux: ls /dev/serial/by-id/; macOS: ls /dev/cu.*)"
+        )
+    else:
+        hint = "check the cable, the port name and its permissions"
+    return f"cannot open the board's port {url}: {text}: {hint}"

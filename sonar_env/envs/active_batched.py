@@ -1,0 +1,349 @@
+"""SonarMapping-v1 as a natively batched vector env: one acquisition, solve, fusion and score per step."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from sonar_env.envs.active_mapping import (
+    EGO_CELLS,
+    ActiveMappingEnv,
+    RewardConfigV1,
+    egocentric_batch,
+    infogain_values,
+)
+from sonar_env.envs.batched import VectorStep, reset_arguments
+from sonar_env.mapping import fuse_batch
+from sonar_env.matching import score_batch
+from sonar_env.robot import ActionV1, motion_cost
+
+
+def make_batched_v1(num_envs: int, *, workers: int = 1, context: str | None = None, **kwargs: Any) -> VectorEnv:
+    """The registered ``vector_entry_point`` of v1: the batched env, in-process or sharded.
+
+    Args:
+        num_envs: Number of sub-envs.
+        workers: Processes to spread them over, this one included (1: in this process).
+        context: The multiprocessing start method of the workers (None: the platform's).
+        **kwargs: Keywords of :class:`BatchedActiveMappingEnv`.
+    """
+    from sonar_env.envs.sharded import ShardedVectorEnv
+
+    if int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if workers == 1:
+        return BatchedActiveMappingEnv(num_envs, **kwargs)
+    return ShardedVectorEnv(
+        num_envs, workers=int(workers), context=context, batched=BatchedActiveMappingEnv, **kwargs
+    )
+
+
+class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], NDArray[Any]]):
+    """``num_envs`` SonarMapping-v1 envs stepped as one batch.
+
+    ## Description
+
+    ``num_envs`` copies of :class:`~sonar_env.envs.active_mapping.ActiveMappingEnv`
+    stepped together: one batched acquisition per simulator (all sub-envs share the nominal
+    one unless domain randomisation gives each its own), one baseband transform of the
+    range-gated samples, one batched OMP solve, one compiled fusion, one compiled score
+    and one compiled egocentric observation for the whole batch. Layouts, motion and every
+    random number stay per sub-env, from its own ``np_random``: seeded with ``s``, sub-env
+    ``i`` is seeded ``s + i`` as in :class:`gymnasium.vector.SyncVectorEnv`, and the
+    episodes are those of a ``SyncVectorEnv`` of ``gym.make`` envs, as long as the batched
+    single-precision OMP picks the atoms the one-signal solve picks.
+
+    ## Spaces, rewards, episode end
+
+    ``batch_space`` of the single env's. Terminated on STOP, truncated at the task's
+    ``max_steps`` (or ``max_episode_steps``, whichever is shorter). Autoreset is
+    ``NEXT_STEP``: the step after an episode ends resets that sub-env, returns its first
+    observation with reward 0, and ignores its action.
+
+    ## Arguments
+
+    ```python
+    gymnasium.make_vec("sonar_env/SonarMapping-v1", num_envs=64,
+                       vectorization_mode="vector_entry_point", workers=1, task="cluster")
+    ```
+
+    Every keyword of :class:`ActiveMappingEnv` except ``render_mode`` and ``backend``
+    (the batch is simulated); ``workers`` through ``make_vec`` shards the batch over
+    processes (:class:`~sonar_env.envs.sharded.ShardedVectorEnv`).
+
+    ## Version History
+
+    * v1: initial version.
+    """
+
+    metadata: dict[str, Any] = {  # noqa: RUF012  (VectorEnv declares it so)
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": [],
+    }
+
+    def __init__(self, num_envs: int, *, max_episode_steps: int | None = None, **kwargs: Any) -> None:
+        if int(num_envs) != num_envs or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if max_episode_steps is not None and (int(max_episode_steps) != max_episode_steps or max_episode_steps < 1):
+            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
+        if kwargs.get("render_mode") is not None:
+            raise ValueError("the batched v1 env does not render: use vectorization_mode='sync' to render")
+        if kwargs.get("backend") is not None:
+            raise ValueError("the batched v1 env simulates its captures: a backend needs vectorization_mode='sync'")
+        kwargs.pop("render_mode", None)
+        self.num_envs = int(num_envs)
+        self.envs = [ActiveMappingEnv(**kwargs) for _ in range(self.num_envs)]
+        first = self.envs[0]
+        limit = first.max_steps if max_episode_steps is None else min(first.max_steps, int(max_episode_steps))
+        self._limit = limit
+        self.render_mode = None
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.world, self.roi = first.world, first.roi
+        self.rewards: RewardConfigV1 = first.rewards
+        self._infogain = first.reward_name == "infogain"
+        self._solve = first.sensor._solve
+        self._measure = first.sensor._measure
+        self._samples = first.sensor.samples
+        self._roi_centers = self.roi.centers
+        self._fusion = first.map.config
+        self._obstacle_radius = first.map.obstacle_radius
+        self._tolerance = first.config.tolerance
+        n, cells = self.num_envs, first.world.shape[0] * first.world.shape[1]
+        self.log_odds = np.zeros((n, cells))
+        self.views = np.zeros((n, cells), dtype=np.int32)
+        self.hits = np.zeros((n, cells), dtype=np.int32)
+        self._K, self._W = 0, 0
+        self._grow(1, 1)
+        self._potential = np.zeros(n)
+        self._elapsed = np.zeros(n, dtype=np.int64)
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._resolved = np.zeros((n, self._K), dtype=bool)
+        self._fps = np.zeros(n, dtype=np.int64)
+        self._nblobs = np.zeros(n, dtype=np.int64)
+
+    def check_actions(self, actions: Any, num_envs: int) -> NDArray[Any]:
+        """``actions`` as an array, checked before anything is stepped (the sharded env asks it).
+
+        Raises:
+            ValueError: If there is not one integer action in range per sub-env.
+        """
+        a = np.asarray(actions)
+        if a.shape != (num_envs,):
+            raise ValueError(f"actions must have shape (num_envs,) = ({num_envs},), got {a.shape}")
+        if not np.all((a >= 0) & (a < len(ActionV1)) & (a == np.rint(a))):
+            raise ValueError(f"actions must be integers in [0, {len(ActionV1) - 1}], got {actions!r}")
+        return a.astype(np.int64)
+
+    def _grow(self, k: int, w: int) -> None:
+        """Pole and wall arrays padded to ``k`` poles and ``w`` walls (grown when needed)."""
+        if k <= self._K and w <= self._W:
+            return
+        n = self.num_envs
+        self._K, self._W = max(k, self._K), max(w, self._W)
+        self._poles = np.zeros((n, self._K, 2))
+        self._shadowed = np.zeros((n, self._K), dtype=bool)
+        self._valid = np.zeros((n, self._K), dtype=bool)
+        self._counts = np.zeros(n, dtype=np.int64)
+        self._walls = np.zeros((n, self._W, 4))
+        self._wall_counts = np.zeros(n, dtype=np.int64)
+        self._resolved = np.zeros((n, self._K), dtype=bool)
+        for i in range(n):
+            if not self.envs[i]._done:
+                self._load_truth(i)
+
+    def _load_truth(self, i: int) -> None:
+        env = self.envs[i]
+        k, w = len(env.scene), len(env._walls)
+        self._poles[i] = 0.0
+        self._poles[i, :k] = env.scene.centers
+        self._valid[i] = False
+        self._valid[i, :k] = True
+        self._shadowed[i] = False
+        self._shadowed[i, :k] = env.shadowed_at_start
+        self._counts[i] = k
+        self._walls[i] = 0.0
+        self._walls[i, :w] = env._walls
+        self._wall_counts[i] = w
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+        """Reset every sub-env (or those in ``options["reset_mask"]``) and acquire once each."""
+        seeds, mask, options = reset_arguments(seed, options, self.num_envs)
+        idx = np.flatnonzero(mask)
+        for i in idx:
+            gym.Env.reset(self.envs[i], seed=seeds[i])
+            self._begin(int(i), options)
+        self._acquire_and_fuse(idx)
+        self._score()
+        self._potential[idx] = self._values(initial=True)[idx]
+        self._autoreset[idx] = False
+        return self._observation(), self._info()
+
+    def step(self, actions: NDArray[Any]) -> VectorStep:
+        """Step every sub-env; those whose episode ended last step are reset instead."""
+        actions = self.check_actions(actions, self.num_envs)
+        n = self.num_envs
+        resetting = self._autoreset.copy()
+        stop = (actions == ActionV1.STOP) & ~resetting
+        cost = np.zeros(n)
+        blocked = np.zeros(n, dtype=bool)
+        for i in range(n):
+            env = self.envs[i]
+            if resetting[i]:
+                self._begin(i, {})
+            elif not stop[i]:
+                before = env.pose
+                env._move(int(actions[i]))
+                blocked[i] = env._blocked
+                cost[i] = motion_cost(before, env.pose)
+        acquiring = np.flatnonzero(~stop)
+        self._acquire_and_fuse(acquiring)
+        self._score()
+        stepped = ~resetting
+        value = self._values()
+        reward = value - self._potential
+        reward -= np.where(stop, 0.0, self.rewards.step + self.rewards.motion * cost + self.rewards.blocked * blocked)
+        reward[resetting] = 0.0
+        self._potential = np.where(resetting, self._values(initial=True), value)
+        self._elapsed += stepped
+        truncated = stepped & ~stop & (self._elapsed >= self._limit)
+        terminated = stop.copy()
+        self._autoreset = terminated | truncated
+        return self._observation(), reward, terminated, truncated, self._info()
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close the sub-envs."""
+        for env in self.envs:
+            env.close()
+
+    # ------------------------------------------------------------------ per sub-env
+    def _begin(self, i: int, options: dict[str, Any]) -> None:
+        env = self.envs[i]
+        env.begin_episode(options)
+        self._grow(len(env.scene), len(env._walls))
+        self._load_truth(i)
+        self.log_odds[i] = 0.0
+        self.views[i] = 0
+        self.hits[i] = 0
+        self._elapsed[i] = 0
+
+    # ------------------------------------------------------------------ batched hot path
+    def _acquire_and_fuse(self, idx: NDArray[np.int64]) -> None:
+        if idx.size == 0:
+            return
+        envs = [self.envs[i] for i in idx]
+        # One acquire_batch per simulator: every sub-env shares the nominal one unless it
+        # draws its own rig and air (domain randomisation).
+        groups: dict[int, list[int]] = {}
+        for j, env in enumerate(envs):
+            groups.setdefault(id(env.backend.simulator), []).append(j)  # type: ignore[attr-defined]
+        x = np.empty((len(idx), self._samples.size))  # type: ignore[union-attr]
+        for members in groups.values():
+            sim = envs[members[0]].backend.simulator  # type: ignore[attr-defined]
+            x[members] = sim.acquire_batch(
+                [envs[j].scene for j in members],
+                [envs[j].true_pose for j in members],
+                [envs[j].np_random for j in members],
+                self._samples,
+            )
+        rec = self._solve(self._measure.from_samples(x).T)
+        supports = rec.support if isinstance(rec.support, list) else [rec.support]
+        detections = [self._roi_centers[np.sort(np.asarray(sp, dtype=np.int64))] for sp in supports]
+        # As ActiveMappingEnv._fuse: align with earlier readings first, with noisy odometry.
+        for env, det in zip(envs, detections, strict=True):
+            env.pose = env.aligned(env.pose, det)
+        fuse_batch(
+            self.log_odds,
+            self.views,
+            self.hits,
+            idx,
+            [env.pose for env in envs],
+            detections,
+            self.world,
+            self.roi,
+            self._fusion,
+            self._obstacle_radius,
+        )
+
+    def _score(self) -> None:
+        self._resolved, self._fps, self._nblobs = score_batch(
+            self.log_odds,
+            self.world,
+            self._fusion.occupied,
+            self._poles,
+            self._counts,
+            self._walls,
+            self._wall_counts,
+            self._tolerance,
+        )
+
+    def _values(self, initial: bool = False) -> NDArray[np.float64]:
+        cfg = self.rewards
+        if self._infogain:
+            return infogain_values(self.log_odds, self.views, self.world, self._fusion.occupied, cfg)
+        res = self._resolved & self._valid
+        n_res = res.sum(axis=1)
+        exact = (n_res == self._counts) & (self._fps == 0)
+        value = (
+            cfg.resolve * n_res
+            + cfg.shadowed_bonus * (res & self._shadowed).sum(axis=1)
+            - cfg.false_positive * self._fps
+            + cfg.exact * exact
+        )
+        if not initial:
+            value = value - cfg.unresolved * (self._counts - n_res)
+        return value.astype(np.float64)
+
+    # ------------------------------------------------------------------ observation, info
+    def _observation(self) -> dict[str, NDArray[Any]]:
+        n = self.num_envs
+        occupancy = np.empty((n, 1, EGO_CELLS, EGO_CELLS), np.uint8)
+        observed = np.empty((n, 1, EGO_CELLS, EGO_CELLS), np.uint8)
+        poses = np.array([[e.pose.x, e.pose.y, e.pose.heading] for e in self.envs])
+        egocentric_batch(self.log_odds, self.views, poses, self.envs[0]._ego_grid, occupancy, observed)
+        x0, y0 = self.world.origin
+        w, h = self.world.width, self.world.height
+        pose = np.stack(
+            [
+                np.clip(2.0 * (poses[:, 0] - x0) / w - 1.0, -1.0, 1.0),
+                np.clip(2.0 * (poses[:, 1] - y0) / h - 1.0, -1.0, 1.0),
+                np.cos(poses[:, 2]),
+                np.sin(poses[:, 2]),
+            ],
+            axis=1,
+        ).astype(np.float32)
+        return {"occupancy": occupancy, "observed": observed, "pose": pose}
+
+    def _info(self) -> dict[str, Any]:
+        """The single env's info, batched as SyncVectorEnv batches it (``_key`` masks)."""
+        n = self.num_envs
+        res = self._resolved & self._valid
+        n_res = res.sum(axis=1)
+        info: dict[str, Any] = {
+            "moves": np.array([e._moves for e in self.envs], dtype=np.int64),
+            "path_length": np.array([e._path for e in self.envs]),
+            "blocked": np.array([e._blocked for e in self.envs], dtype=bool),
+            "pose": np.array([e.pose.as_array() for e in self.envs]),
+            "blobs": self._nblobs.copy(),
+            "n_poles": self._counts.copy(),
+            "poles_resolved": n_res,
+            "shadowed_at_start": self._shadowed.sum(axis=1),
+            "shadowed_resolved": (res & self._shadowed).sum(axis=1),
+            "false_positives": self._fps.copy(),
+            "exact_map": (n_res == self._counts) & (self._fps == 0),
+            "true_pose": np.array([e.true_pose.as_array() for e in self.envs]),
+        }
+        mask = np.ones(n, dtype=bool)
+        for key in list(info):
+            info[f"_{key}"] = mask.copy()
+        return info
