@@ -84,6 +84,10 @@ def run_episodes_v1(
 
     register_envs()
     pol = load_policy(policy, task=task)
+    if hasattr(pol, "policy"):  # an SB3 model: one small forward pass per step
+        import torch
+
+        torch.set_num_threads(1)  # more threads only spin against the env on 2 cores
     env = gym.make(ENV_ID_V1, task=task, split=split, **(env_kwargs or {}))
     out = []
     try:

@@ -30,7 +30,11 @@ def plan_scores(
 
     register_envs()
     venv = gym.make_vec(
-        ENV_ID_V1, num_envs=episodes, vectorization_mode="vector_entry_point", task=task, split=split
+        ENV_ID_V1,
+        num_envs=episodes,
+        vectorization_mode="vector_entry_point",
+        task=task,
+        split=split,
     )
     out = []
     try:

@@ -97,36 +97,48 @@ def behaviour_clone(
     epochs: int,
     batch_size: int,
     seed: int,
-) -> list[float]:
-    """Fit the policy to the teacher's actions and the value head to its returns.
+    lr: float = 1e-3,
+    value_weight: float = 0.05,
+) -> list[dict[str, float]]:
+    """Fit the policy to the teacher's actions, and (weakly) the value head to its returns.
+
+    The value term is kept small: the features are shared, and a value loss on returns of
+    several units would otherwise drown the cross-entropy (a first try did: the cloned
+    policy played one action whatever it saw).
 
     Returns:
-        The mean loss of each epoch.
+        Per epoch: the mean cross-entropy, value loss and action accuracy.
     """
     import torch
     from stable_baselines3.common.utils import obs_as_tensor
 
     policy = model.policy
+    optimiser = torch.optim.Adam(policy.parameters(), lr=lr)
     rng = np.random.default_rng(seed)
-    losses = []
+    history = []
     n = len(actions)
     for _ in range(epochs):
         order = rng.permutation(n)
-        total = 0.0
+        ce_sum = v_sum = hits = 0.0
         for lo in range(0, n, batch_size):
             idx = order[lo : lo + batch_size]
             batch = obs_as_tensor({k: v[idx] for k, v in obs.items()}, policy.device)
             act = torch.as_tensor(actions[idx], device=policy.device)
             ret = torch.as_tensor(returns[idx], device=policy.device)
-            values, log_prob, _ = policy.evaluate_actions(batch, act)
-            loss = -log_prob.mean() + 0.5 * torch.nn.functional.mse_loss(values.flatten(), ret)
-            policy.optimizer.zero_grad()
+            dist = policy.get_distribution(batch)
+            ce = -dist.log_prob(act).mean()
+            value = policy.predict_values(batch).flatten()
+            vloss = torch.nn.functional.mse_loss(value, ret)
+            loss = ce + value_weight * vloss
+            optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(policy.parameters(), 0.5)
-            policy.optimizer.step()
-            total += loss.item() * len(idx)
-        losses.append(total / n)
-    return losses
+            optimiser.step()
+            ce_sum += ce.item() * len(idx)
+            v_sum += vloss.item() * len(idx)
+            hits += float((dist.distribution.probs.argmax(dim=1) == act).sum())
+        history.append({"cross_entropy": ce_sum / n, "value_loss": v_sum / n, "accuracy": hits / n})
+    return history
 
 
 def _curve_callback(target: float, window: int) -> Any:
@@ -242,12 +254,25 @@ def train_v1(
     if bc.get("teacher") and init is None:
         from agents.policies_v1 import load_policy
 
-        teacher = load_policy(str(bc["teacher"]), task=task)
-        demo_env = make_vec_env(ENV_ID_V1, n_envs, seed=seed + 10_000, **env_kwargs)
-        obs, acts, rets, stats = collect_demonstrations(
-            teacher, demo_env, int(bc.get("transitions", 20_000)), float(model.gamma)
-        )
-        demo_env.close()
+        if bc.get("demos"):
+            # Demonstrations saved by an earlier run (DIR/demonstrations.npz).
+            with np.load(bc["demos"]) as d:
+                obs = {k[4:]: d[k] for k in d.files if k.startswith("obs_")}
+                acts, rets = d["actions"], d["returns"]
+                stats = {"teacher_episodes": -1, "teacher_exact_map_rate": float("nan")}
+        else:
+            teacher = load_policy(str(bc["teacher"]), task=task)
+            demo_env = make_vec_env(ENV_ID_V1, n_envs, seed=seed + 10_000, **env_kwargs)
+            obs, acts, rets, stats = collect_demonstrations(
+                teacher, demo_env, int(bc.get("transitions", 20_000)), float(model.gamma)
+            )
+            demo_env.close()
+            np.savez_compressed(
+                out / "demonstrations.npz",
+                actions=acts,
+                returns=rets,
+                **{f"obs_{k}": v for k, v in obs.items()},
+            )
         losses = behaviour_clone(
             model,
             obs,
@@ -256,13 +281,16 @@ def train_v1(
             int(bc.get("epochs", 10)),
             int(bc.get("batch_size", 256)),
             seed,
+            float(bc.get("lr", 1e-3)),
+            float(bc.get("value_weight", 0.05)),
         )
+        model.save(out / "bc_model.zip")  # the cloned policy alone, before PPO
         record["bc"] = {
             **stats,
             "teacher": bc["teacher"],
             "transitions": len(acts),
             "demo_seed": seed + 10_000,
-            "losses": [round(x, 4) for x in losses],
+            "epochs": [{k: round(v, 4) for k, v in e.items()} for e in losses],
             "wall_seconds": round(time.time() - started, 1),
         }
     curve = _curve_callback(float(cfg.get("target_exact_map_rate", 0.8)), 200)

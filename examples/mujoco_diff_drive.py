@@ -29,6 +29,7 @@ import numpy as np
 
 from agents import load_policy
 from sonar_env import Pose, Scene
+from sonar_env.blas import single_thread_blas
 from sonar_env.envs.mujoco_mapping import v1_observation
 from sonar_env.integrations.diff_drive import DiffDrive, diff_drive_mjcf
 from sonar_env.integrations.mujoco import MujocoSonar, scene_to_mjcf
@@ -61,17 +62,27 @@ def build() -> tuple[Any, Any, Scene]:
     return model, data, scene
 
 
-def run(policy_name: str, max_actions: int, out: Path) -> int:
-    """Map the room with a v1 policy; print the score; write the figure."""
+def run(policy_name: str, max_actions: int, out: Path, mcap: Path | None = None) -> int:
+    """Map the room with a v1 policy; print the score; write the figure (and the log)."""
     wall = time.perf_counter()
+    single_thread_blas()  # small matrices: threaded BLAS only fights for the cores
     model, data, scene = build()
     sonar = MujocoSonar(model, data, site="sonar_bar", world=WORLD, rng=np.random.default_rng(0))
     robot = DiffDrive(model, data)
     policy = load_policy(policy_name, task="room")
     path, odometry = [robot.true_pose(data)], [robot.odometry]
+    log = None
+    if mcap is not None:
+        from sonar_env.integrations.mcap import McapLog
+
+        mcap.parent.mkdir(parents=True, exist_ok=True)
+        log = McapLog(mcap)
 
     def step(d: Any) -> None:
-        sonar.update(d)
+        reading = sonar.update(d)
+        if reading is not None and log is not None:
+            log.reading(reading)
+            log.grid(sonar.map, reading.stamp)
 
     robot.settle(data, 0.3, on_step=step)
     actions: list[str] = []
@@ -106,6 +117,9 @@ def run(policy_name: str, max_actions: int, out: Path) -> int:
     )
     figure(model, data, sonar, scene, path, odometry, out)
     print(f"figure: {out}")
+    if log is not None:
+        log.close()
+        print(f"MCAP log for Foxglove: {mcap} ({log.messages} messages)")
     return 0
 
 
@@ -183,6 +197,61 @@ def figure(
     plt.close(fig)
 
 
+def compare(policy_name: str, task: str, split: str, episodes: int, seed: int) -> int:
+    """The policy in SonarMapping-v1 and in SonarMappingMujoco-v1 on the same layouts."""
+    import gymnasium as gym
+
+    from agents.benchmark import EpisodeV1, summarise_v1
+    from agents.seeding import episode_seeds
+
+    single_thread_blas()
+    seeds = episode_seeds(seed, episodes)
+    print(f"{policy_name} on {task}/{split}, {episodes} episodes (seed {seed}):")
+    for env_id in ("sonar_env/SonarMapping-v1", "sonar_env/SonarMappingMujoco-v1"):
+        policy = load_policy(policy_name, task=task)
+        env = gym.make(env_id, task=task, split=split)
+        wall, eps, sim, blocked, error = time.perf_counter(), [], 0.0, 0, []
+        for s in seeds:
+            obs, info = env.reset(seed=int(s))
+            start, total, actions = True, 0.0, []
+            while True:
+                a, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
+                start = False
+                actions.append(int(np.asarray(a).item()))
+                obs, r, term, trunc, info = env.step(actions[-1])
+                total += float(r)
+                blocked += bool(info["blocked"])
+                if term or trunc:
+                    break
+            sim += info.get("sim_time", 0.0)
+            error.append(float(np.hypot(*(info["pose"][:2] - info["true_pose"][:2]))))
+            keys = ("n_poles", "poles_resolved", "shadowed_at_start", "shadowed_resolved")
+            eps.append(
+                EpisodeV1(
+                    int(s),
+                    *(int(info[k]) for k in keys),
+                    int(info["false_positives"]),
+                    bool(info["exact_map"]),
+                    int(info["moves"]),
+                    float(info["path_length"]),
+                    len(actions),
+                    total,
+                    actions,
+                )
+            )
+        env.close()
+        m = summarise_v1(eps, seed)
+        print(
+            f"  {env_id}: shadowed resolved {m['shadowed_resolved_rate']:.2f}, exact map "
+            f"{m['exact_map_rate']:.2f} {m['exact_map_ci']}, F1 {m['f1']:.2f}, FP/episode "
+            f"{m['fp_per_episode']:.2f}, moves {m['moves_mean']:.1f}, path "
+            f"{m['path_length_mean']:.2f} m, blocked {blocked}, final pose error "
+            f"{100 * float(np.mean(error)):.1f} cm, {sim / episodes:.0f} s simulated per "
+            f"episode, {time.perf_counter() - wall:.0f} s wall"
+        )
+    return 0
+
+
 def main() -> int:
     """Parse the two options and run."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -200,10 +269,31 @@ def main() -> int:
         default=Path("runs/mujoco_diff_drive.png"),
         help="where the figure goes (default runs/mujoco_diff_drive.png)",
     )
+    parser.add_argument(
+        "--mcap",
+        type=Path,
+        default=None,
+        help="also write the run as an MCAP log for Foxglove (needs .[mcap]; default: none)",
+    )
+    parser.add_argument(
+        "--compare",
+        type=int,
+        default=0,
+        metavar="EPISODES",
+        help="instead: evaluate --policy in SonarMapping-v1 and SonarMappingMujoco-v1 on "
+        "EPISODES shared layouts (default 0: run the example)",
+    )
+    parser.add_argument("--task", default="cluster", help="--compare's v1 task (default cluster)")
+    parser.add_argument(
+        "--split", default="test", help="--compare's split, train or test (default test)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="--compare's seed (default 0)")
     args = parser.parse_args()
-    if args.actions < 1:
-        raise SystemExit("sonar-env: error: --actions must be at least 1")
-    return run(args.policy, args.actions, args.out)
+    if args.actions < 1 or args.compare < 0:
+        raise SystemExit("sonar-env: error: --actions must be >= 1 and --compare >= 0")
+    if args.compare:
+        return compare(args.policy, args.task, args.split, args.compare, args.seed)
+    return run(args.policy, args.actions, args.out, args.mcap)
 
 
 if __name__ == "__main__":

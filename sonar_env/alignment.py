@@ -2,17 +2,17 @@
 
 With odometry noise the believed pose drifts from the true one, and a reading fused at the
 believed pose smears the map: 2 degrees of heading error move a pole 0.6 m ahead by 2 cm,
-most of the scoring tolerance. Two aligners:
+most of the scoring tolerance. :func:`align_points` first runs a coarse correlative search
+of the reading's detections against the world points of earlier detections (a window wide
+enough for a 3-sigma heading error, where nearest-neighbour pairing alone would pair with
+the wrong pole), then point-to-point ICP (Besl & McKay 1992) from the best candidate,
+linearised and solved with a Gaussian prior on the correction (damped Gauss-Newton,
+repeated), so that an uninformative reading keeps the odometry.
 
-* :func:`align_points` (the envs' choice): a coarse correlative search of the reading's
-  detections against the world points of earlier detections (a window wide enough for a
-  3-sigma heading error, where nearest-neighbour pairing would pair with the wrong pole),
-  then point-to-point ICP (Besl & McKay 1992) from the best candidate, linearised and
-  solved with a Gaussian prior on the correction (damped Gauss-Newton, repeated), so that
-  an uninformative reading keeps the odometry. It works below the map's 2.5 cm cell.
-* :func:`align`: correlative scan matching (Olson 2009, "Real-time correlative scan
-  matching") against the occupancy grid, an exhaustive search of a small window; kept for
-  maps without a point history, its precision is the cell's.
+It works on points, below the map's 2.5 cm cell. A correlative search over the occupancy
+grid (Olson 2009, "Real-time correlative scan matching") was tried first and held only
+the cell's precision: with 1 cm / 2 deg odometry noise and an orbit plan over 40 scenes,
+0.60 exact maps against 0.63 with points, and 0.15 without alignment.
 """
 
 from __future__ import annotations
@@ -25,37 +25,6 @@ from numpy.typing import NDArray
 
 from sonar_env._jit import jit
 from sonar_env.geometry import Pose, wrap_angle
-from sonar_env.mapping import WorldGrid
-
-
-@dataclass(frozen=True)
-class AlignmentConfig:
-    """The search window and the prior of scan-to-map alignment.
-
-    Attributes:
-        window_xy: Half-width of the translation search, metres.
-        step_xy: Translation step, metres.
-        window_heading: Half-width of the heading search, radians.
-        step_heading: Heading step, radians.
-        sigma_xy: Prior std of the odometry's translation error per move, metres.
-        sigma_heading: Prior std of its heading error per move, radians.
-        blur: Std of the Gaussian a detection is spread over the map with, metres.
-        min_detections: Readings with fewer detections are fused at the odometry pose.
-    """
-
-    window_xy: float = 0.025
-    step_xy: float = 0.005
-    window_heading: float = math.radians(4.0)
-    step_heading: float = math.radians(1.0)
-    sigma_xy: float = 0.015
-    sigma_heading: float = math.radians(3.0)
-    blur: float = 0.015
-    min_detections: int = 2
-
-    def __post_init__(self) -> None:
-        for name in ("window_xy", "step_xy", "window_heading", "step_heading", "sigma_xy", "sigma_heading", "blur"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"AlignmentConfig.{name} must be positive, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -95,7 +64,9 @@ class PointAlignmentConfig:
             "sigma_heading",
         ):
             if not getattr(self, name) > 0:
-                raise ValueError(f"PointAlignmentConfig.{name} must be positive, got {getattr(self, name)}")
+                raise ValueError(
+                    f"PointAlignmentConfig.{name} must be positive, got {getattr(self, name)}"
+                )
         if self.iterations < 1 or self.min_pairs < 1:
             raise ValueError("PointAlignmentConfig.iterations and min_pairs must be >= 1")
 
@@ -172,7 +143,7 @@ def _coarse(
     nt = 2
     sxy = wxy / nt
     sh = math.radians(0.5)
-    nh = int(round(wh / sh))
+    nh = round(wh / sh)
     inv = 1.0 / (2.0 * sigma * sigma)
     bx, by, bh = px, py, ph
     best = -1e300
@@ -194,7 +165,9 @@ def _coarse(
                         m = max(m, v)
                     score += m
                 # Unit weight per detection against the prior's log-density.
-                score -= 0.5 * ((dx * dx + dy * dy) / (sigma_xy * sigma_xy) + dh * dh / (sigma_h * sigma_h))
+                score -= 0.5 * (
+                    (dx * dx + dy * dy) / (sigma_xy * sigma_xy) + dh * dh / (sigma_h * sigma_h)
+                )
                 if score > best:
                     best = score
                     bx, by, bh = px + dx, py + dy, ph + dh
@@ -218,8 +191,10 @@ def _icp(
     iterations: int,
     min_pairs: int,
 ) -> NDArray[np.float64]:  # pragma: no cover (compiled)
-    """Damped Gauss-Newton ICP in (x, y, heading) from (x0, y0, h0), the prior centred on
-    the odometry (px, py, ph); returns (x, y, heading, converged)."""
+    """Damped Gauss-Newton ICP in (x, y, heading); returns (x, y, heading, converged).
+
+    It starts from (x0, y0, h0); the prior is centred on the odometry (px, py, ph).
+    """
     x, y, h = x0, y0, h0
     wd = 1.0 / (sigma_point * sigma_point)
     g2 = gate * gate
@@ -278,118 +253,3 @@ def _icp(
     out[2] = h
     out[3] = ok
     return out
-
-
-def align(
-    pose: Pose,
-    detections: NDArray[np.float64],
-    log_odds: NDArray[np.float64],
-    world: WorldGrid,
-    occupied: float,
-    config: AlignmentConfig | None = None,
-) -> Pose:
-    """The pose correction that best lays ``detections`` over the map's occupied cells.
-
-    Args:
-        pose: The odometry (believed) pose of the reading.
-        detections: The reading's detections in the bar frame, shape (k, 2).
-        log_odds: The map before this reading, shape (ny, nx) or flat.
-        world: The map's grid.
-        occupied: Log-odds above which a cell is evidence of an obstacle.
-        config: Search window and prior.
-
-    Returns:
-        The corrected pose; ``pose`` itself when the map holds nothing to align to or the
-        reading has too few detections.
-    """
-    c = config or AlignmentConfig()
-    d = np.ascontiguousarray(detections, dtype=np.float64).reshape(-1, 2)
-    if len(d) < c.min_detections:
-        return pose
-    ny, nx = world.shape
-    best = _search(
-        np.ascontiguousarray(log_odds, dtype=np.float64).reshape(-1),
-        nx,
-        ny,
-        world.origin[0],
-        world.origin[1],
-        world.resolution,
-        occupied,
-        pose.x,
-        pose.y,
-        pose.heading,
-        d,
-        c.window_xy,
-        c.step_xy,
-        c.window_heading,
-        c.step_heading,
-        c.sigma_xy,
-        c.sigma_heading,
-        c.blur,
-    )
-    if best[3] <= 0.0:
-        return pose
-    return Pose(pose.x + best[0], pose.y + best[1], wrap_angle(pose.heading + best[2]))
-
-
-@jit
-def _search(
-    log_odds: NDArray[np.float64],
-    nx: int,
-    ny: int,
-    x0: float,
-    y0: float,
-    res: float,
-    occupied: float,
-    px: float,
-    py: float,
-    ph: float,
-    det: NDArray[np.float64],
-    wxy: float,
-    sxy: float,
-    wh: float,
-    sh: float,
-    sigma_xy: float,
-    sigma_h: float,
-    blur: float,
-) -> NDArray[np.float64]:  # pragma: no cover (compiled)
-    """Exhaustive search of the window; returns (dx, dy, dheading, evidence) of the best."""
-    nt = int(round(wxy / sxy))
-    nh = int(round(wh / sh))
-    inv2b = 1.0 / (2.0 * blur * blur)
-    best = np.zeros(4)
-    best_score = -1e300
-    for ih in range(-nh, nh + 1):
-        dh = ih * sh
-        c = math.cos(ph + dh)
-        s = math.sin(ph + dh)
-        for ix in range(-nt, nt + 1):
-            dx = ix * sxy
-            for iy in range(-nt, nt + 1):
-                dy = iy * sxy
-                ev = 0.0
-                for k in range(det.shape[0]):
-                    wx = px + dx + c * det[k, 0] - s * det[k, 1]
-                    wy = py + dy + s * det[k, 0] + c * det[k, 1]
-                    cx = int(math.floor((wx - x0) / res))
-                    cy = int(math.floor((wy - y0) / res))
-                    for jy in range(cy - 1, cy + 2):
-                        if jy < 0 or jy >= ny:
-                            continue
-                        for jx in range(cx - 1, cx + 2):
-                            if jx < 0 or jx >= nx:
-                                continue
-                            lo = log_odds[jy * nx + jx]
-                            if lo > occupied:
-                                ex = x0 + (jx + 0.5) * res - wx
-                                ey = y0 + (jy + 0.5) * res - wy
-                                ev += lo * math.exp(-(ex * ex + ey * ey) * inv2b)
-                prior = 0.5 * ((dx * dx + dy * dy) / (sigma_xy * sigma_xy) + dh * dh / (sigma_h * sigma_h))
-                score = ev - prior
-                if score > best_score:
-                    best_score = score
-                    best[0] = dx
-                    best[1] = dy
-                    best[2] = dh
-                    best[3] = ev
-    return best

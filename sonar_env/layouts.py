@@ -136,7 +136,9 @@ class LayoutGenerator:
         x0, y0, x1, y1 = bounds
         m = CLEARANCE
         u, v, t = rng.random(3).tolist()
-        return Pose(x0 + m + u * (x1 - x0 - 2 * m), y0 + m + v * (y1 - y0 - 2 * m), math.pi * (2 * t - 1))
+        return Pose(
+            x0 + m + u * (x1 - x0 - 2 * m), y0 + m + v * (y1 - y0 - 2 * m), math.pi * (2 * t - 1)
+        )
 
     def _radius(self, rng: np.random.Generator, clutter: bool = False) -> float:
         lo, hi = self.config.clutter_radius if clutter else self.config.pole_radius
@@ -188,7 +190,10 @@ class LayoutGenerator:
         x0, y0, x1, y1 = bounds
         m = self.config.cluster_radius + 0.1
         for _ in range(20):
-            cx, cy = x0 + m + rng.random() * (x1 - x0 - 2 * m), y0 + m + rng.random() * (y1 - y0 - 2 * m)
+            cx, cy = (
+                x0 + m + rng.random() * (x1 - x0 - 2 * m),
+                y0 + m + rng.random() * (y1 - y0 - 2 * m),
+            )
             # Clusters apart from each other: each is a place to go and look at.
             if all(math.hypot(cx - px, cy - py) >= 0.4 for px, py, _ in poles):
                 return self._fill_cluster(rng, (cx, cy), bounds, start, poles, 0)
@@ -274,7 +279,9 @@ def _rect_distance(rect: Rect, x: float, y: float) -> float:
 
 
 def _rects_overlap(a: Rect, b: Rect, gap: float) -> bool:
-    return not (a[2] + gap <= b[0] or b[2] + gap <= a[0] or a[3] + gap <= b[1] or b[3] + gap <= a[1])
+    return not (
+        a[2] + gap <= b[0] or b[2] + gap <= a[0] or a[3] + gap <= b[1] or b[3] + gap <= a[1]
+    )
 
 
 def rect_distance(rect: Rect, x: float, y: float) -> float:

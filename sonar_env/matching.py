@@ -20,6 +20,7 @@ from scipy.optimize import linear_sum_assignment
 
 from sonar_env._jit import jit
 from sonar_env.mapping import WorldGrid
+from sonar_env.scene import Wall
 
 #: A blob within this distance of a wall or box face is structure, not a false positive, m.
 WALL_TOLERANCE = 0.05
@@ -113,12 +114,9 @@ def score(
     return match(blobs(log_odds, world, occupied), poles, tolerance, walls)
 
 
-def wall_segments(walls: tuple[object, ...]) -> NDArray[np.float64]:
+def wall_segments(walls: tuple[Wall, ...]) -> NDArray[np.float64]:
     """Scene walls as an array of segments (x0, y0, x1, y1), shape (w, 4)."""
-    return np.array(
-        [[*w.start, *w.end] for w in walls],  # type: ignore[attr-defined]
-        dtype=float,
-    ).reshape(-1, 4)
+    return np.array([[*w.start, *w.end] for w in walls], dtype=np.float64).reshape(-1, 4)
 
 
 def score_batch(

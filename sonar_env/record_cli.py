@@ -25,8 +25,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from sonar_env.backends.base import AcquisitionBackend
 from sonar_env.geometry import Pose
 from sonar_env.scene import Scene
@@ -37,13 +35,20 @@ def make_env(
 ) -> Any:
     """The env a policy recording runs in (and its replay must use: see agents.evaluate).
 
-    Switching to SonarMapping-v1 is this function: ``gym.make("sonar_env/SonarMapping-v1",
-    task="cluster", backend=backend, reward="infogain")``.
+    SonarMapping-v1's cluster task on the backend, with the ground-truth-free reward: the
+    board's frame origin is the start pose, 0.3 m in from the map's -x edge.
     """
-    from sonar_env.envs.sonar_mapping import SonarMappingEnv
+    import gymnasium as gym
 
-    return SonarMappingEnv(
-        backend=backend, reward="infogain", sensing_matrix=sensing_matrix, background=background
+    import sonar_env
+
+    return gym.make(
+        sonar_env.ENV_ID_V1,
+        task="cluster",
+        backend=backend,
+        reward="infogain",
+        sensing_matrix=sensing_matrix,
+        background=background,
     )
 
 
@@ -191,7 +196,7 @@ def _record_poses(backend: Any, poses: list[Pose], repeats: int, progress: bool)
 def _record_policy(
     backend: Any, args: argparse.Namespace, start: Pose, scene: Scene | None
 ) -> None:
-    from agents.evaluate import make_policy
+    from agents.policies_v1 import load_policy
     from agents.seeding import episode_seeds
     from sonar_env.calibration_run import load_background
     from sonar_env.progress import progress_bar
@@ -205,19 +210,20 @@ def _record_policy(
         sensing_matrix = raw.baseband(BASEBAND_DECIMATION) if raw.representation == "raw" else raw
         background = load_background(args.sensing_matrix)
     env = make_env(backend, sensing_matrix, background)
-    policy = make_policy(args.policy)
-    # The emulator's scene stays in the file only: v0's arena ([0, 1] m square) does not
-    # hold the emulator's world, centred on y = 0 (v1's does: pass it as options["scene"]).
+    policy = load_policy(args.policy, task="cluster", seed=args.seed)
+    # The emulator's scene stays in the file: the env on a board knows no ground truth.
     options: dict[str, Any] = {"pose": start}
     seeds = episode_seeds(args.seed, args.episodes)
     bar = progress_bar(seeds, desc="recording", enabled=not args.no_progress)
     for episode, ep_seed in enumerate(bar):
         backend.episode, backend.step = episode, 0
         obs, _ = env.reset(seed=ep_seed, options=options)
-        policy.reset(env, np.random.default_rng(ep_seed))
-        done = False
+        done, state, first = False, None, True
         while not done:
-            action = policy(obs)
+            action, state = policy.predict(
+                obs, state=state, episode_start=first, deterministic=True
+            )
+            first = False
             backend.step += 1
             obs, _, terminated, truncated, _ = env.step(action)
             done = terminated or truncated

@@ -58,7 +58,9 @@ class Randomization:
             if not lo <= hi:
                 raise ValueError(f"Randomization.{name} must be (low, high), got {(lo, hi)}")
         if not 0.0 <= self.humidity_pct[0] and self.humidity_pct[1] <= 100.0:
-            raise ValueError(f"Randomization.humidity_pct must lie in [0, 100], got {self.humidity_pct}")
+            raise ValueError(
+                f"Randomization.humidity_pct must lie in [0, 100], got {self.humidity_pct}"
+            )
         if not (self.gain_db >= 0 and self.noise_scale[0] > 0 and self.pose_noise_xy[0] >= 0):
             raise ValueError("Randomization: gain_db, noise_scale and pose noise must be >= 0")
 
@@ -111,9 +113,13 @@ class LayoutConfig:
             if not 0 <= lo <= hi:
                 raise ValueError(f"LayoutConfig.{name} must be 0 <= min <= max, got {(lo, hi)}")
         if self.poles_per_cluster[0] < 2:
-            raise ValueError("LayoutConfig.poles_per_cluster: a cluster needs >= 2 poles (one hides)")
+            raise ValueError(
+                "LayoutConfig.poles_per_cluster: a cluster needs >= 2 poles (one hides)"
+            )
         if not self.min_spacing > 2 * max(self.pole_radius[1], self.clutter_radius[1]):
-            raise ValueError("LayoutConfig.min_spacing must exceed a pole diameter: poles cannot overlap")
+            raise ValueError(
+                "LayoutConfig.min_spacing must exceed a pole diameter: poles cannot overlap"
+            )
 
     @property
     def max_radius(self) -> float:
@@ -152,7 +158,9 @@ class TaskConfig:
         if self.split not in ("train", "test"):
             raise ValueError(f"TaskConfig.split must be 'train' or 'test', got {self.split!r}")
         if int(self.max_steps) != self.max_steps or self.max_steps < 1:
-            raise ValueError(f"TaskConfig.max_steps must be a positive integer, got {self.max_steps}")
+            raise ValueError(
+                f"TaskConfig.max_steps must be a positive integer, got {self.max_steps}"
+            )
         if not 0 < self.tolerance < self.layout.min_spacing / 2:
             raise ValueError(
                 f"TaskConfig.tolerance ({self.tolerance} m) must be positive and below half the "
@@ -161,7 +169,9 @@ class TaskConfig:
             )
 
 
-def _task(name: str, world: WorldGrid, max_steps: int, train: LayoutConfig, test: LayoutConfig) -> dict[str, TaskConfig]:
+def _task(
+    name: str, world: WorldGrid, max_steps: int, train: LayoutConfig, test: LayoutConfig
+) -> dict[str, TaskConfig]:
     return {
         "train": TaskConfig(name, "train", world, train, max_steps, randomize=False),
         "test": TaskConfig(name, "test", world, test, max_steps, randomize=True),

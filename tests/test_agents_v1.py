@@ -40,7 +40,9 @@ def test_egomap_decodes_cells_blobs_and_shadows() -> None:
     assert behind.any() and (far > blob.range).all()  # the shadow lies beyond the blob
     assert occupied_level() == round(255 / (1 + math.exp(-0.5)))
     with pytest.raises(ValueError, match="one env's observation"):
-        EgoMap.from_obs({"occupancy": np.zeros((2, 1, 64, 64)), "observed": np.zeros((2, 1, 64, 64))})
+        EgoMap.from_obs(
+            {"occupancy": np.zeros((2, 1, 64, 64)), "observed": np.zeros((2, 1, 64, 64))}
+        )
 
 
 def test_footprints_follow_the_commanded_pose() -> None:
@@ -113,7 +115,9 @@ def test_baselines_play_real_episodes() -> None:
 
 
 def test_summary_keys_and_bootstrap_ci() -> None:
-    eps = [EpisodeV1(i, 3, 3 - i % 2, 1, 1 - i % 2, 0, i % 3 == 0, 2, 0.2, 3, 0.0) for i in range(40)]
+    eps = [
+        EpisodeV1(i, 3, 3 - i % 2, 1, 1 - i % 2, 0, i % 3 == 0, 2, 0.2, 3, 0.0) for i in range(40)
+    ]
     s = summarise_v1(eps)
     assert s["episodes"] == 40 and s["shadowed_resolved_rate"] == 0.5
     assert s["exact_map_rate"] == pytest.approx(np.mean([e.exact_map for e in eps]))
@@ -136,6 +140,33 @@ def test_evaluate_v1_cli_writes_the_benchmark_keys(tmp_path) -> None:
     argv = ["evaluate", "--env", "v1", "--task", "cluster", "--policy", "static"]
     assert main([*argv, "--episodes", "3", "--pose-noise", "0.01,2", "--json", str(out)]) == 0
     r = json.loads(out.read_text())
-    assert r["episodes"] == 3 and r["moves_mean"] == 0 and r["env_kwargs"]["pose_noise"] == [0.01, 2]
-    for key in ("shadowed_resolved_rate", "exact_map_rate", "exact_map_ci", "f1", "path_length_mean"):
+    assert (
+        r["episodes"] == 3 and r["moves_mean"] == 0 and r["env_kwargs"]["pose_noise"] == [0.01, 2]
+    )
+    for key in (
+        "shadowed_resolved_rate",
+        "exact_map_rate",
+        "exact_map_ci",
+        "f1",
+        "path_length_mean",
+    ):
         assert key in r
+
+
+def test_benchmark_json_leaderboard_and_figures(tmp_path) -> None:
+    from agents.benchmark import benchmark, write_report
+
+    out = benchmark(["cluster"], ["static", "random"], 2, seed=3)
+    row = out["results"]["cluster"]
+    keys = ("shadowed_resolved_rate", "exact_map_rate", "exact_map_ci", "f1", "fp_per_episode")
+    assert all(k in row[p] for p in ("static", "random") for k in (*keys, "moves_mean"))
+    assert row["static"]["moves_mean"] == 0 and row["static"]["episodes"] == 2
+    # Paired: every policy played the same scenes.
+    seeds = {p: [e["seed"] for e in out["per_episode"]["cluster"][p]] for p in ("static", "random")}
+    assert seeds["static"] == seeds["random"]
+    for path in write_report(out, tmp_path):
+        data = path.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" or path.suffix == ".md"
+    assert "| static |" in (tmp_path / "leaderboard.md").read_text()
+    with pytest.raises(ValueError, match="unknown"):
+        benchmark(["nowhere"], ["static"], 1, 0)

@@ -377,3 +377,26 @@ def test_thousand_acquisitions_through_a_faulty_line() -> None:
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_unplug_during_the_handshake_is_typed() -> None:
+    emu = start(FaultSpec(disconnect_after=1), noise_free=True)  # READY, then half a HELLO
+    try:
+        with pytest.raises(BoardDisconnected, match="handshake"):
+            BoardBackend(emu.port, timeout=1.0)
+    finally:
+        emu.stop()
+
+
+def test_a_board_reset_mid_session_is_recovered(emulator: BoardEmulator) -> None:
+    with BoardBackend(emulator.port) as bb:
+        bb.configure(n_samples=256)
+        before = bb.acquire(Pose()).echoes
+        # A brown-out: the board restarts on its own and says READY.
+        emulator.board.reset()
+        emulator._send(emulator.board.ready())
+        after = bb.acquire(Pose())
+        assert bb.stats.board_resets == 1
+        assert after.echoes.shape == (4, 4, 256) and np.array_equal(after.echoes, before)
+        # Capture 1 may have been fired before the driver read READY; it is discarded.
+        assert after.meta["capture_id"] in (1, 2)

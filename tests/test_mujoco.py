@@ -255,3 +255,82 @@ def test_mujoco_env_passes_check_env_and_is_seeded():
     assert runs[0][1]["pose_error"] < 0.02
     with pytest.raises(ValueError, match="backend"):
         gym.make("sonar_env/SonarMappingMujoco-v1", backend=object())
+
+
+def test_mcap_log_holds_foxglove_messages_that_decode_back():
+    mujoco = _mujoco()
+    pytest.importorskip("mcap")
+    import base64
+    import io
+    import json
+
+    from mcap.reader import make_reader
+
+    from sonar_env.integrations.mcap import McapLog
+    from sonar_env.integrations.mujoco import MujocoSonar
+
+    model = mujoco.MjModel.from_xml_string(_bar_xml(POLES))
+    data = mujoco.MjData(model)
+    sonar = MujocoSonar(model, data)
+    buffer = io.BytesIO()
+    log = McapLog(buffer)
+    readings = []
+    for _ in range(int(0.5 / model.opt.timestep)):
+        mujoco.mj_step(model, data)
+        r = sonar.update(data)
+        if r is not None:
+            readings.append(r)
+            log.reading(r)
+            log.grid(sonar.map, r.stamp)
+    log.close()
+    buffer.seek(0)
+    got: dict[str, list] = {}
+    for schema, channel, message in make_reader(buffer).iter_messages():
+        got.setdefault(channel.topic, []).append((schema.name, json.loads(message.data)))
+    assert {t: len(v) for t, v in got.items()} == {
+        "/tf": 2,
+        "/sonar/pose": 2,
+        "/sonar/detections": 2,
+        "/map": 2,
+    }
+    name, cloud = got["/sonar/detections"][-1]
+    assert name == "foxglove.PointCloud" and cloud["point_stride"] == 12
+    xyz = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 3)
+    np.testing.assert_allclose(xyz[:, :2], readings[-1].points, atol=1e-6)
+    name, grid = got["/map"][-1]
+    cells = np.frombuffer(base64.b64decode(grid["data"]), dtype=np.int8)
+    np.testing.assert_array_equal(cells, sonar.map.to_occupancy_grid()["data"])
+    assert grid["column_count"] == sonar.map.world.shape[1] and name == "foxglove.Grid"
+
+
+def test_bumper_stops_a_move_into_a_wall_and_backs_off():
+    mujoco = _mujoco()
+    from sonar_env.integrations.diff_drive import DiffDrive, diff_drive_mjcf
+    from sonar_env.integrations.mujoco import scene_to_mjcf
+
+    body, actuators = diff_drive_mjcf(Pose(0.5, 1.0, 0.0))
+    wall = Scene(walls=[Wall((0.60, 0.5), (0.60, 1.5))])  # its face 5 mm short of the target
+    xml = scene_to_mjcf(wall, floor=WorldGrid(3.0, 2.0), bodies=body, actuators=actuators)
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    robot = DiffDrive(model, data)
+    robot.settle(data, 0.2)
+    assert not robot.drive_to(data, Pose(0.6, 1.0, 0.0))
+    assert not robot.bumped(data)  # backed off: the next move starts free
+    truth = robot.true_pose(data)
+    assert truth.x < 0.58
+    assert math.hypot(truth.x - robot.odometry.x, truth.y - robot.odometry.y) < 0.01
+
+
+def test_only_the_faces_of_a_box_that_look_at_the_bar_echo():
+    mujoco = _mujoco()
+    from sonar_env.integrations.mujoco import MujocoSonar
+
+    box = '<geom name="box" type="box" size="0.1 0.2 0.15" pos="0.7 0 0.15"/>'
+    model = mujoco.MjModel.from_xml_string(_bar_xml([], extra=box))
+    sonar = MujocoSonar(model, mujoco.MjData(model))
+    assert sonar.geoms.boxes == (1,) and sonar.geoms.poles == ()
+    ahead = sonar._scene(sonar._obstacles, Pose(0.0, 0.0, 0.0)).walls
+    assert [(w.start[0], w.end[0]) for w in ahead] == [(pytest.approx(0.6),) * 2]
+    corner = sonar._scene(sonar._obstacles, Pose(0.3, 0.5, -1.0)).walls
+    assert len(corner) == 2  # the near face and the side face

@@ -1,4 +1,8 @@
-"""``sonar-env bench sim``: full-matrix acquisitions per second of a 5-pole scene, one core."""
+"""``sonar-env bench sim``: full-matrix acquisitions per second of a 5-pole scene, one core.
+
+The simulator's default physics (``PhysicsModel()``: specular-point directivity, receive-band
+noise) is what is timed; the report names it.
+"""
 
 from __future__ import annotations
 
@@ -67,6 +71,7 @@ def benchmark(seconds: float = 3.0) -> dict[str, Any]:
         },
         "shape": [rig.n_tx, rig.n_rx, rig.n_samples],
         "noise": True,
+        "physics": plain.physics.name,
         "python": platform.python_version(),
         "numpy": np.__version__,
         "machine": platform.machine(),

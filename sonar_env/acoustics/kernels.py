@@ -63,7 +63,9 @@ def legs(
         wavelength: Acoustic wavelength, metres.
 
     Returns:
-        ``dist, ux, uy, directivity, transmission``, each (n, K). The transmission is the
+        ``dist, ux, uy, directivity, transmission``, each (n, K); the directivity is read
+        toward the pole's centre (the legacy model's; :func:`specular_directivity` reads
+        it at each path's specular point). The transmission is the
         product over the other poles of their Fresnel strips across the leg (to the
         reflection point, ``radius`` short of the centre); walls are not included.
     """

@@ -7,9 +7,11 @@ result names the model it was made with:
   from, the *specular point* of the path, the point of the pole's surface where the
   reflection law holds (:func:`~sonar_env.acoustics.kernels.specular_point`), not the
   pole's centre. The two directions differ by up to ``a / r`` (1.2 deg for a 2.5 cm pole at
-  60 cm); on the steep flank of a ka = 17 piston's main lobe that is 10-40% of amplitude on
-  second-order paths, whose bounce between two poles can be far from monostatic. Walls are
-  read at their image-source reflection point in both models (they always were).
+  60 cm); on the steep flank of a ka = 17 piston's main lobe that moves second-order
+  paths, whose bounce between two poles can be far from monostatic, by 16% (median; 57% at
+  the 90th percentile) over the paper's configurations, first-order ones by 0.75%
+  (docs/physics.md). Walls are read at their image-source reflection point in both models
+  (they always were).
 - ``noise``: the analogue noise at the ADC input is white, or the output of the receive
   transducer's resonance (:func:`~sonar_env.acoustics.pulse.receive_band_filter`: the
   band-pass at ``f0`` with quality factor ``Q`` that every echo also passes through on

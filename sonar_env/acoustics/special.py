@@ -16,6 +16,24 @@ The coefficients are copied verbatim from the Cephes sources and the operations 
 the same order, without ``fastmath``, so that the results are bit-identical to
 ``scipy.special.j1`` and ``scipy.special.fresnel`` (scipy 1.17.1, x86-64; checked by
 ``tests/test_acoustics_special.py``).
+
+Why not call scipy's own exports? ``scipy.special.cython_special`` exports ``j1`` and
+``fresnel`` (``__pyx_fuse_1fresnel``) as C functions that numba can call through
+``numba.extending.get_cython_function_address`` and ctypes. Measured against this module
+(issue 15; scipy 1.17.1, numba 0.68.1, 10^6 random arguments per range, 2-core VM):
+
+* accuracy: the same, bit for bit, on J1 over [0, 17.4] (the kernels' ka sin theta) and
+  [-1000, 1000], and on both Fresnel integrals over [-8, 8] and [-100, 100];
+* speed: J1 70 ns a call either way; Fresnel over [-8, 8] 99 ns here against 160 ns
+  through ctypes (its two results come back through pointers); one leg of the kernels
+  (directivity and a strip's two Fresnel pairs) 206-273 ns here against 218-402 ns;
+* caching, which decides it: numba refuses ``cache=True`` for a function that calls a
+  ctypes pointer ("uses dynamic globals"), so every kernel calling J1 or the Fresnel
+  integrals would be compiled again in every process, the env's subprocess workers
+  included: 59 s to import and take a first capture with an empty cache (on the loaded
+  VM), against 3.4 s from the cache.
+
+So the port stays: the same numbers, no slower, and cacheable.
 """
 
 from __future__ import annotations

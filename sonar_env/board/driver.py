@@ -54,12 +54,10 @@ from sonar_env.scene_io import scene_from_json, scene_to_json
 DEFAULT_BAUD = 921_600
 #: How long one read may block before the deadline is checked again.
 _POLL_S = 0.01
-#: Longest wait for more bytes of a reply under way before decoding what has come.
-_BATCH_S = 0.006
-#: Reads below this many bytes mean the line trickles: wait (select) before reading.
+#: Longest wait for more bytes of a trickling reply before decoding what has come.
+_BATCH_S = 0.02
+#: Reads below this many bytes mean the line trickles: wait for more before reading.
 _SMALL_READ = 512
-#: A read below this many bytes, with a reply under way, waits for more (``_BATCH_S``).
-_TINY_READ = 128
 
 
 class _Unplugged(Exception):
@@ -179,6 +177,12 @@ class BoardBackend(AcquisitionBackend):
         self._open_port()
         try:
             self._handshake(require_ready=False)
+        except _Unplugged as exc:
+            self._close_port()
+            raise BoardDisconnected(
+                f"the board on {url} went away during the handshake ({exc.__cause__ or exc}): "
+                "check the USB cable and the port name"
+            ) from exc
         except BaseException:
             self._close_port()
             raise
@@ -505,9 +509,11 @@ class BoardBackend(AcquisitionBackend):
             raise serial.SerialException(
                 "the port reports readiness to read but returned no data (device disconnected)"
             )
-        if owed and len(data) < _TINY_READ:
-            # A USB packet at a time: let a few more come before waking the decoder.
-            time.sleep(min(_BATCH_S, min(owed, _SMALL_READ) * 10 / self.baud))
+        if owed and len(data) < _SMALL_READ:
+            # The line trickles (a USB packet or a UART FIFO at a time): sleep while up to
+            # _BATCH_S of the owed bytes arrive, rather than wake per packet; never past
+            # the reply's end at the line rate.
+            time.sleep(min(_BATCH_S, owed * 10 / self.baud))
             try:
                 data += os.read(fd, 65536)
             except BlockingIOError:
@@ -754,6 +760,12 @@ class BoardBackend(AcquisitionBackend):
             while len(chunks) < count:
                 owed = max(1, count - len(chunks)) * frame_bytes
                 frame = self._next_frame(deadline, owed)
+                if self._restarted:
+                    # The board reset under the capture (READY): it lost the request and
+                    # its configuration. Put the configuration back and fire again.
+                    self._after_reset()
+                    header = None
+                    break
                 if frame is not None:
                     if frame.seq not in seqs:
                         self.stats.stale_frames += 1

@@ -1,4 +1,4 @@
-"""SonarMapping-v1 as a natively batched vector env: one acquisition, solve, fusion and score per step."""
+"""SonarMapping-v1 as a natively batched vector env: one acquisition, solve and fusion a step."""
 
 from __future__ import annotations
 
@@ -23,7 +23,9 @@ from sonar_env.matching import score_batch
 from sonar_env.robot import ActionV1, motion_cost
 
 
-def make_batched_v1(num_envs: int, *, workers: int = 1, context: str | None = None, **kwargs: Any) -> VectorEnv:
+def make_batched_v1(
+    num_envs: int, *, workers: int = 1, context: str | None = None, **kwargs: Any
+) -> VectorEnv:
     """The registered ``vector_entry_point`` of v1: the batched env, in-process or sharded.
 
     Args:
@@ -86,20 +88,35 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         "render_modes": [],
     }
 
-    def __init__(self, num_envs: int, *, max_episode_steps: int | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, num_envs: int, *, max_episode_steps: int | None = None, **kwargs: Any
+    ) -> None:
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if max_episode_steps is not None and (int(max_episode_steps) != max_episode_steps or max_episode_steps < 1):
-            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}")
+        if max_episode_steps is not None and (
+            int(max_episode_steps) != max_episode_steps or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}"
+            )
         if kwargs.get("render_mode") is not None:
-            raise ValueError("the batched v1 env does not render: use vectorization_mode='sync' to render")
+            raise ValueError(
+                "the batched v1 env does not render: use vectorization_mode='sync' to render"
+            )
         if kwargs.get("backend") is not None:
-            raise ValueError("the batched v1 env simulates its captures: a backend needs vectorization_mode='sync'")
+            raise ValueError(
+                "the batched v1 env simulates its captures: "
+                "a backend needs vectorization_mode='sync'"
+            )
         kwargs.pop("render_mode", None)
         self.num_envs = int(num_envs)
         self.envs = [ActiveMappingEnv(**kwargs) for _ in range(self.num_envs)]
         first = self.envs[0]
-        limit = first.max_steps if max_episode_steps is None else min(first.max_steps, int(max_episode_steps))
+        limit = (
+            first.max_steps
+            if max_episode_steps is None
+            else min(first.max_steps, int(max_episode_steps))
+        )
         self._limit = limit
         self.render_mode = None
         self.single_observation_space = first.observation_space
@@ -139,7 +156,9 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         if a.shape != (num_envs,):
             raise ValueError(f"actions must have shape (num_envs,) = ({num_envs},), got {a.shape}")
         if not np.all((a >= 0) & (a < len(ActionV1)) & (a == np.rint(a))):
-            raise ValueError(f"actions must be integers in [0, {len(ActionV1) - 1}], got {actions!r}")
+            raise ValueError(
+                f"actions must be integers in [0, {len(ActionV1) - 1}], got {actions!r}"
+            )
         return a.astype(np.int64)
 
     def _grow(self, k: int, w: int) -> None:
@@ -212,7 +231,11 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         stepped = ~resetting
         value = self._values()
         reward = value - self._potential
-        reward -= np.where(stop, 0.0, self.rewards.step + self.rewards.motion * cost + self.rewards.blocked * blocked)
+        reward -= np.where(
+            stop,
+            0.0,
+            self.rewards.step + self.rewards.motion * cost + self.rewards.blocked * blocked,
+        )
         reward[resetting] = 0.0
         self._potential = np.where(resetting, self._values(initial=True), value)
         self._elapsed += stepped
@@ -246,10 +269,10 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         # draws its own rig and air (domain randomisation).
         groups: dict[int, list[int]] = {}
         for j, env in enumerate(envs):
-            groups.setdefault(id(env.backend.simulator), []).append(j)  # type: ignore[attr-defined]
+            groups.setdefault(id(env.backend.simulator), []).append(j)
         x = np.empty((len(idx), self._samples.size))  # type: ignore[union-attr]
         for members in groups.values():
-            sim = envs[members[0]].backend.simulator  # type: ignore[attr-defined]
+            sim = envs[members[0]].backend.simulator
             x[members] = sim.acquire_batch(
                 [envs[j].scene for j in members],
                 [envs[j].true_pose for j in members],
@@ -290,7 +313,9 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
     def _values(self, initial: bool = False) -> NDArray[np.float64]:
         cfg = self.rewards
         if self._infogain:
-            return infogain_values(self.log_odds, self.views, self.world, self._fusion.occupied, cfg)
+            return infogain_values(
+                self.log_odds, self.views, self.world, self._fusion.occupied, cfg
+            )
         res = self._resolved & self._valid
         n_res = res.sum(axis=1)
         exact = (n_res == self._counts) & (self._fps == 0)
@@ -310,7 +335,9 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         occupancy = np.empty((n, 1, EGO_CELLS, EGO_CELLS), np.uint8)
         observed = np.empty((n, 1, EGO_CELLS, EGO_CELLS), np.uint8)
         poses = np.array([[e.pose.x, e.pose.y, e.pose.heading] for e in self.envs])
-        egocentric_batch(self.log_odds, self.views, poses, self.envs[0]._ego_grid, occupancy, observed)
+        egocentric_batch(
+            self.log_odds, self.views, poses, self.envs[0]._ego_grid, occupancy, observed
+        )
         x0, y0 = self.world.origin
         w, h = self.world.width, self.world.height
         pose = np.stack(

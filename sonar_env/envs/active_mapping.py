@@ -10,6 +10,7 @@ from typing import Any, Literal, cast
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from numpy.typing import NDArray
 
 from recon import SensingMatrix
@@ -83,7 +84,9 @@ class RewardConfigV1:
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
             if not value >= 0:
-                raise ValueError(f"RewardConfigV1.{name} is a magnitude and must be >= 0, got {value}")
+                raise ValueError(
+                    f"RewardConfigV1.{name} is a magnitude and must be >= 0, got {value}"
+                )
 
 
 class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
@@ -219,6 +222,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}  # noqa: RUF012 (Gymnasium API)
+    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -257,38 +261,57 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
                 raise ValueError(
                     f"pose_noise must be (metres, degrees), both >= 0, got {pose_noise!r}"
                 )
-        self.pose_noise = None if pose_noise is None else (float(pose_noise[0]), float(pose_noise[1]))
+        self.pose_noise = (
+            None if pose_noise is None else (float(pose_noise[0]), float(pose_noise[1]))
+        )
         self.render_mode = render_mode
         self.reward_name = reward
         self.rewards = rewards or RewardConfigV1()
+        self.backend = backend or SimulatedBackend(
+            Scene(), rig=rig or Rig.paper(), medium=medium or Medium()
+        )
+        self._simulated = isinstance(self.backend, SimulatedBackend)
         self.world: WorldGrid = self.config.world
+        if not self._simulated:
+            # A board or a recording starts at its own frame's origin, facing +x: the map is
+            # laid with that pose 0.3 m in from its -x edge, half-way across.
+            self.world = replace(self.world, origin=(-0.3, -self.world.height / 2))
         self.rig = rig or Rig.paper()
         self.medium = medium or Medium()
         self.alignment = alignment or PointAlignmentConfig()
 
         if isinstance(sensing_matrix, (str, Path)):
             sensing_matrix = SensingMatrix.load(sensing_matrix)
-        self.sensing_matrix = sensing_matrix or default_sensing_matrix(V1_ROI, self.rig, self.medium)
+        self.sensing_matrix = sensing_matrix or default_sensing_matrix(
+            V1_ROI, self.rig, self.medium
+        )
         self.roi = self.sensing_matrix.grid
-        self.backend = backend or SimulatedBackend(Scene(), rig=self.rig, medium=self.medium)
-        self._simulated = isinstance(self.backend, SimulatedBackend)
         if reward == "shadow" and not self._simulated:
             raise ValueError(
                 "reward='shadow' needs ground truth, which only the simulator has: "
                 "use reward='infogain' with a recording or the board"
             )
+        check = getattr(self.backend, "check_sensing_matrix", None)
+        if check is not None:  # a board checks its HELLO rig against H before any capture
+            check(self.sensing_matrix)
         self._nominal_simulator = self.backend.simulator if self._simulated else None  # type: ignore[attr-defined]
         if background is None and self._simulated:
             background = simulated_background(self.rig, self.medium)
-        self.sensor = SonarSensor(self.backend, self.sensing_matrix, "omp", None, background=background)
+        self.sensor = SonarSensor(
+            self.backend, self.sensing_matrix, "omp", None, background=background
+        )
         self.map = OccupancyMap(self.world, self.roi, fusion, self.config.layout.max_radius)
         self._labeller = occlusion_simulator(self.rig, self.medium)
         x0, y0 = self.world.origin
         self.generator = LayoutGenerator(
-            self.config.layout, (x0, y0, self.world.width, self.world.height), self._labeller.shadowed
+            self.config.layout,
+            (x0, y0, self.world.width, self.world.height),
+            self._labeller.shadowed,
         )
 
-        self.action_space = spaces.Discrete(len(ActionV1))
+        self.action_space: spaces.Space[int] = cast(
+            spaces.Space[int], spaces.Discrete(len(ActionV1))
+        )
         ego = spaces.Box(0, 255, shape=(1, EGO_CELLS, EGO_CELLS), dtype=np.uint8)
         self.observation_space = cast(
             spaces.Space[dict[str, NDArray[Any]]],
@@ -322,6 +345,19 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         self._last_reward = 0.0
         self._renderer: Any = None
 
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The env's spec; ``nondeterministic`` is set when the backend is hardware."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        # gym.make sets the registered spec after construction; a board or any other
+        # nondeterministic backend cannot give the same episode twice from one seed.
+        if value is not None and getattr(self.backend, "nondeterministic", False):
+            value = replace(value, nondeterministic=True)
+        self._spec = value
+
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -335,7 +371,9 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             self.render()
         return self._observation(), self._info()
 
-    def step(self, action: Any) -> tuple[dict[str, NDArray[Any]], float, bool, bool, dict[str, Any]]:
+    def step(
+        self, action: Any
+    ) -> tuple[dict[str, NDArray[Any]], float, bool, bool, dict[str, Any]]:
         """Move (or not), acquire, reconstruct, fuse, and score."""
         if self._done:
             raise RuntimeError(
@@ -350,7 +388,11 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             # The commanded motion's cost (alignment may then correct the pose estimate).
             cost = motion_cost(before, self.pose)
             self._acquire_and_fuse()
-            reward -= self.rewards.step + self.rewards.motion * cost + self.rewards.blocked * self._blocked
+            reward -= (
+                self.rewards.step
+                + self.rewards.motion * cost
+                + self.rewards.blocked * self._blocked
+            )
         self._steps += 1
         value = self._value()
         reward += value - self._potential
@@ -420,9 +462,13 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         if "scene" in options:
             scene = options["scene"]
             if not isinstance(scene, Scene):
-                raise ValueError(f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}")
+                raise ValueError(
+                    f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}"
+                )
             self._check_scene(scene)
-            start = pose or Pose(self.world.origin[0] + 0.3, self.world.origin[1] + self.world.height / 2, 0.0)
+            start = pose or Pose(
+                self.world.origin[0] + 0.3, self.world.origin[1] + self.world.height / 2, 0.0
+            )
             layout = Layout(scene, start, self._labeller.shadowed(scene, start), self._world_rect())
         elif not self._simulated:
             # A board or a recording: the world is what it is; nothing is drawn or labelled.
@@ -431,7 +477,9 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         else:
             layout = self.generator.sample(self.np_random)
             if pose is not None:
-                layout = replace(layout, start=pose, shadowed=self._labeller.shadowed(layout.scene, pose))
+                layout = replace(
+                    layout, start=pose, shadowed=self._labeller.shadowed(layout.scene, pose)
+                )
         if not self._allowed(layout.start, layout.scene, layout.bounds, layout.boxes):
             raise ValueError(
                 f"start pose {layout.start} is off the floor or closer than {MIN_POLE_DISTANCE} m "
@@ -446,7 +494,9 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
     def _check_scene(self, scene: Scene) -> None:
         x0, y0, x1, y1 = self._world_rect()
         for i, c in enumerate(scene.cylinders):
-            if not (x0 + c.radius <= c.x <= x1 - c.radius and y0 + c.radius <= c.y <= y1 - c.radius):
+            if not (
+                x0 + c.radius <= c.x <= x1 - c.radius and y0 + c.radius <= c.y <= y1 - c.radius
+            ):
                 raise ValueError(
                     f"pole {i} at ({c.x:.3f}, {c.y:.3f}) lies off the {self.world.width} x "
                     f"{self.world.height} m floor (origin {self.world.origin}): move it inside"
@@ -475,7 +525,10 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
                 rx_gain_db=tuple(g.uniform(-r.gain_db, r.gain_db, n).tolist()),
                 noise_lsb=float(self.rig.noise_lsb * g.uniform(*r.noise_scale)),
             )
-            drawn = (float(g.uniform(*r.pose_noise_xy)), float(g.uniform(*r.pose_noise_heading_deg)))
+            drawn = (
+                float(g.uniform(*r.pose_noise_xy)),
+                float(g.uniform(*r.pose_noise_heading_deg)),
+            )
             noise = noise or drawn
             self.backend.simulator = EchoSimulator(rig, medium, walls=True)  # type: ignore[attr-defined]
         elif self._simulated:
@@ -502,7 +555,11 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         sxy, sdeg = self.pose_noise_episode
         if sxy > 0 or sdeg > 0:
             e = self.np_random.standard_normal(3)
-            reached = Pose(reached.x + sxy * e[0], reached.y + sxy * e[1], wrap_angle(reached.heading + sdeg * DEG * e[2]))
+            reached = Pose(
+                reached.x + sxy * e[0],
+                reached.y + sxy * e[1],
+                wrap_angle(reached.heading + sdeg * DEG * e[2]),
+            )
         self._blocked = not self._allowed(reached, self.scene, self.bounds, self.boxes)
         if not self._blocked:
             self._path += math.hypot(target.x - self.pose.x, target.y - self.pose.y)
@@ -517,7 +574,9 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             return False
         if any(rect_distance(b, pose.x, pose.y) < m for b in boxes):
             return False
-        return all(math.hypot(o.x - pose.x, o.y - pose.y) >= MIN_POLE_DISTANCE for o in scene.cylinders)
+        return all(
+            math.hypot(o.x - pose.x, o.y - pose.y) >= MIN_POLE_DISTANCE for o in scene.cylinders
+        )
 
     def _acquire_and_fuse(self) -> None:
         reading = self.sensor.read(self.true_pose, self.np_random, believed=self.pose)
@@ -555,7 +614,13 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         if self.reward_name == "infogain":
             m = self.map
             return float(
-                infogain_values(m.log_odds.reshape(1, -1), m.views.reshape(1, -1), self.world, m.config.occupied, cfg)[0]
+                infogain_values(
+                    m.log_odds.reshape(1, -1),
+                    m.views.reshape(1, -1),
+                    self.world,
+                    m.config.occupied,
+                    cfg,
+                )[0]
             )
         s = self._score()
         res = s.resolved.tolist()
@@ -669,8 +734,8 @@ def egocentric(
             by = EGO_CELLS * EGO_RESOLUTION / 2 - (c + 0.5) * EGO_RESOLUTION
             wx = px + cos_h * bx - sin_h * by
             wy = py + sin_h * bx + cos_h * by
-            ix = int(math.floor((wx - x0) / res))
-            iy = int(math.floor((wy - y0) / res))
+            ix = math.floor((wx - x0) / res)
+            iy = math.floor((wy - y0) / res)
             k = r * EGO_CELLS + c
             if ix < 0 or ix >= nx or iy < 0 or iy >= ny:
                 occupancy[k] = 255
@@ -695,7 +760,8 @@ def egocentric_batch(
     observed: NDArray[np.uint8],
 ) -> None:  # pragma: no cover (compiled)
     """:func:`egocentric` of every map of a batch: maps (B, n_cells), poses (B, 3) (x, y,
-    heading), outputs (B, 1, 64, 64)."""
+    heading), outputs (B, 1, 64, 64).
+    """
     for b in range(log_odds.shape[0]):
         egocentric(
             log_odds[b],

@@ -41,7 +41,9 @@ def draw_axes(ax: Any, env: RenderedActiveEnv, title: str | None = None) -> None
     sh = env.shadowed_at_start.tolist()
     for i, c in enumerate(env.scene.cylinders):
         shadowed = i < len(sh) and sh[i]
-        ax.add_patch(Circle((c.x, c.y), c.radius, fill=False, lw=1.5, ec="orange" if shadowed else "red"))
+        ax.add_patch(
+            Circle((c.x, c.y), c.radius, fill=False, lw=1.5, ec="orange" if shadowed else "red")
+        )
     occ = env.map.occupied_points()
     if len(occ):
         ax.plot(occ[:, 0], occ[:, 1], "s", ms=3, color="tab:blue", alpha=0.8)
@@ -49,9 +51,18 @@ def draw_axes(ax: Any, env: RenderedActiveEnv, title: str | None = None) -> None
     roi = env.roi
     (r0, c0), (r1, c1) = _roi_extent(roi)
     corners = np.array([[r0, c0], [r1, c0], [r1, c1], [r0, c1]])
-    ax.add_patch(Polygon(p.to_world(corners), closed=True, fill=False, ls="--", ec="tab:green", lw=1))
+    ax.add_patch(
+        Polygon(p.to_world(corners), closed=True, fill=False, ls="--", ec="tab:green", lw=1)
+    )
     ax.plot([p.x], [p.y], "o", color="tab:green", ms=6)
-    ax.arrow(p.x, p.y, 0.12 * math.cos(p.heading), 0.12 * math.sin(p.heading), color="tab:green", width=0.008)
+    ax.arrow(
+        p.x,
+        p.y,
+        0.12 * math.cos(p.heading),
+        0.12 * math.sin(p.heading),
+        color="tab:green",
+        width=0.008,
+    )
     t = env.true_pose
     if (t.x, t.y) != (p.x, p.y):
         ax.plot([t.x], [t.y], "x", color="tab:purple", ms=6)

@@ -1,4 +1,4 @@
-"""The batched env split over processes: one :class:`BatchedSonarMappingEnv` shard per core.
+"""The batched env split over processes: one batched shard per core (v0's or v1's).
 
 A batched step is a few milliseconds of work per shard and its results pickle in about a
 tenth of a millisecond, so the pipe costs little. The first shard runs in the calling
@@ -23,7 +23,6 @@ from numpy.typing import NDArray
 from sonar_env.envs.batched import (
     BatchedSonarMappingEnv,
     VectorStep,
-    check_actions,
     reset_arguments,
 )
 
@@ -47,9 +46,7 @@ def make_batched(
     return ShardedVectorEnv(num_envs, workers=int(workers), context=context, **kwargs)
 
 
-def _worker(
-    conn: Connection, num_envs: int, kwargs: dict[str, Any], batched: type[VectorEnv]
-) -> None:
+def _worker(conn: Connection, num_envs: int, kwargs: dict[str, Any], batched: Any) -> None:
     """Host one shard: answer ``(command, data)`` messages until "close".
 
     A failing command is answered with its error and the worker serves on, as the shard
@@ -107,6 +104,10 @@ class ShardedVectorEnv(VectorEnv):
     between the batched env and a ``SyncVectorEnv``). Spaces, autoreset (``NEXT_STEP``)
     and arguments are the batched env's; ``workers`` must not exceed ``num_envs``.
 
+    ``batched`` is the class of a shard: v0's
+    :class:`~sonar_env.envs.batched.BatchedSonarMappingEnv` by default, v1's
+    :class:`~sonar_env.envs.active_batched.BatchedActiveMappingEnv` for SonarMapping-v1.
+
     Shard 0 uses this process's BLAS setting (:func:`sonar_env.blas.single_thread_blas`
     for one thread); the workers run BLAS on one thread each.
 
@@ -129,7 +130,7 @@ class ShardedVectorEnv(VectorEnv):
         *,
         workers: int = 2,
         context: str | None = None,
-        batched: type[VectorEnv] = BatchedSonarMappingEnv,
+        batched: Any = BatchedSonarMappingEnv,
         **kwargs: Any,
     ) -> None:
         if int(num_envs) != num_envs or num_envs < 1:

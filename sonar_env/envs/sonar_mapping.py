@@ -174,6 +174,11 @@ class SonarMappingEnv(gym.Env[dict[str, NDArray[Any]], Any]):
 
     ## Version History
 
+    * v1 (``sonar_env/SonarMapping-v1``, :class:`~sonar_env.envs.active_mapping.ActiveMappingEnv`)
+      supersedes v0: v0's cluster sits at its orbit pivot, so the open-loop plan "orbit
+      right three times, STOP" solves it. v0 stays registered with its episodes bit for bit
+      (published numbers use them); Gymnasium's ``make`` says so with its "out of date"
+      notice.
     * v0: initial version.
     """
 

@@ -7,7 +7,9 @@ returned by :class:`DiffDrive` are the *bar's*, so a v1 action's target
 
 The controller turns towards the target, drives there (backwards when the target is
 behind), then turns to the target heading; it closes the loop on wheel odometry, as a robot
-without external localisation does, so wheel slip and contacts leave a real pose error.
+without external localisation does, so wheel slip and contacts leave a real pose error. A
+bumper (any contact of the robot with something other than the floor) stops a move, and
+the robot backs off 1.5 cm (or turns back 5 degrees) so that the next move starts free.
 """
 
 from __future__ import annotations
@@ -189,6 +191,13 @@ class DiffDrive:
                     f"diff_drive_mjcf(name={name!r})"
                 )
         self._body = ids["body"]
+        # The bumper: contacts between the robot and anything but a floor plane.
+        root = model.body_rootid[self._body]
+        plane = int(mujoco.mjtGeom.mjGEOM_PLANE)
+        self._own = {
+            g for g in range(model.ngeom) if model.body_rootid[model.geom_bodyid[g]] == root
+        }
+        self._floor = {g for g in range(model.ngeom) if model.geom_type[g] == plane}
         free = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{name}_free")
         # A free joint's qvel: linear velocity (world frame), then angular (body frame).
         self._yaw_rate = int(model.jnt_dofadr[free]) + 5 if free >= 0 else None
@@ -211,6 +220,15 @@ class DiffDrive:
         self.odometry = pose if pose is not None else self.true_pose(data)
         self._wheels = (float(data.qpos[self._qadr[0]]), float(data.qpos[self._qadr[1]]))
         self._time = float(data.time)
+
+    def bumped(self, data: Any) -> bool:
+        """Whether the robot touches an obstacle (its bumper: any contact but the floor's)."""
+        for i in range(data.ncon):
+            g1, g2 = int(data.contact.geom1[i]), int(data.contact.geom2[i])
+            mine1, mine2 = g1 in self._own, g2 in self._own
+            if mine1 != mine2 and (g2 if mine1 else g1) not in self._floor:
+                return True
+        return False
 
     def update_odometry(self, data: Any) -> Pose:
         """Integrate the wheel encoders since the last call; returns the bar's believed pose.
@@ -300,7 +318,8 @@ class DiffDrive:
             on_step: Called with ``data`` after every physics step (a sensor's update).
 
         Returns:
-            Whether the target was reached; the wheels are stopped either way.
+            Whether the target was reached; the wheels are stopped either way, and at once
+            when the bumper touches an obstacle (the move then counts as not reached).
         """
         self._phase = "turn"
         # A step count, not data.time: MuJoCo resets the time when the physics diverges.
@@ -314,8 +333,25 @@ class DiffDrive:
             mujoco.mj_step(self.model, data)
             if on_step is not None:
                 on_step(data)
+            if self.bumped(data):
+                self._back_off(data, on_step)
+                break
         self._stop(data)
         return reached
+
+    def _back_off(self, data: Any, on_step: Callable[[Any], object] | None) -> None:
+        """The bumper reflex: undo the last 0.3 s of the twist, at a crawl, then stop."""
+        c = self.config
+        v, w = self._twist
+        v = -math.copysign(0.05, v) if abs(v) > 1e-3 else 0.0
+        w = -math.copysign(0.3, w) if abs(w) > 1e-3 and v == 0.0 else 0.0
+        for _ in range(math.ceil(0.3 / self.model.opt.timestep)):
+            data.ctrl[self._act[0]] = (v - w * c.track / 2) / c.wheel_radius
+            data.ctrl[self._act[1]] = (v + w * c.track / 2) / c.wheel_radius
+            mujoco.mj_step(self.model, data)
+            self.update_odometry(data)
+            if on_step is not None:
+                on_step(data)
 
     def settle(
         self, data: Any, seconds: float, on_step: Callable[[Any], object] | None = None

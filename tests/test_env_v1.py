@@ -1,0 +1,380 @@
+"""SonarMapping-v1: checkers, determinism, batched = single, scoring, penalties, info, scenes."""
+
+from __future__ import annotations
+
+import math
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from _compare import same
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from gymnasium.wrappers import TimeLimit
+from scipy.optimize import linear_sum_assignment
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import sonar_env
+from sonar_env import Pose, Scene
+from sonar_env.alignment import PointAlignmentConfig, align_points
+from sonar_env.backends.base import Acquisition, AcquisitionBackend
+from sonar_env.backends.simulated import SimulatedBackend
+from sonar_env.envs.active_mapping import ActiveMappingEnv
+from sonar_env.geometry import wrap_angle
+from sonar_env.mapping import WorldGrid
+from sonar_env.matching import match, score_batch
+from sonar_env.robot import ActionV1, target_v1
+from sonar_env.tasks import TASKS, get_task
+
+ENV_ID = sonar_env.ENV_ID_V1
+SPLITS = [(t, s) for t in sorted(TASKS) for s in ("train", "test")]
+GT_KEYS = {
+    "n_poles",
+    "poles_resolved",
+    "shadowed_at_start",
+    "shadowed_resolved",
+    "false_positives",
+    "exact_map",
+    "true_pose",
+}
+FREE_KEYS = {"moves", "path_length", "blocked", "pose", "blobs"}
+
+
+@pytest.mark.parametrize(("task", "split"), SPLITS)
+def test_checkers_pass_without_warnings(task: str, split: str) -> None:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check_env(gym.make(ENV_ID, task=task, split=split).unwrapped)
+        sb3_check_env(gym.make(ENV_ID, task=task, split=split))
+    assert not [str(w.message) for w in caught]
+
+
+def _rollout(task: str, seed: int, steps: int = 25, **kwargs: object) -> list[object]:
+    env = gym.make(ENV_ID, task=task, split="test", **kwargs)
+    obs, info = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    out: list[object] = [obs, info]
+    for _ in range(steps):
+        step = env.step(env.action_space.sample())
+        out.append(step)
+        if step[2] or step[3]:
+            out.append(env.reset())
+    return out
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_seeded_rollouts_are_identical(task: str) -> None:
+    assert_same(_rollout(task, 5), _rollout(task, 5))
+
+
+def assert_same(a: object, b: object) -> None:
+    assert same(a, b)
+
+
+def test_different_seeds_differ() -> None:
+    a, b = gym.make(ENV_ID), gym.make(ENV_ID)
+    assert not np.array_equal(a.reset(seed=1)[0]["occupancy"], b.reset(seed=2)[0]["occupancy"]) or (
+        a.unwrapped.scene != b.unwrapped.scene
+    )
+
+
+def _vector_rollout(mode: str, task: str, split: str, steps: int, **kwargs: object) -> list[object]:
+    env = gym.make_vec(
+        ENV_ID, num_envs=3, vectorization_mode=mode, task=task, split=split, **kwargs
+    )
+    out: list[object] = [env.reset(seed=11)]
+    rng = np.random.default_rng(0)
+    for t in range(steps):
+        actions = rng.integers(0 if t > 2 else 1, len(ActionV1), 3)
+        obs, reward, term, trunc, info = env.step(actions)
+        out.append(
+            (
+                obs,
+                np.round(reward, 12),
+                term,
+                trunc,
+                {k: v for k, v in info.items() if not k.startswith("_")},
+            )
+        )
+    env.close()
+    return out
+
+
+@pytest.mark.parametrize(
+    ("task", "split"), [("cluster", "train"), ("cluster", "test"), ("room", "test")]
+)
+def test_batched_env_equals_single_envs(task: str, split: str) -> None:
+    assert_same(
+        _vector_rollout("vector_entry_point", task, split, 25),
+        _vector_rollout("sync", task, split, 25),
+    )
+
+
+def test_sharded_env_equals_batched_env() -> None:
+    sharded = _vector_rollout("vector_entry_point", "cluster", "train", 12, workers=2)
+    assert_same(sharded, _vector_rollout("vector_entry_point", "cluster", "train", 12))
+
+
+def test_the_env_pickles_and_goes_on_alike() -> None:
+    env = ActiveMappingEnv(task="cluster")
+    env.reset(seed=3)
+    env.step(ActionV1.ORBIT_LEFT_MID)
+    clone = pickle.loads(pickle.dumps(env))
+    assert_same(env.step(ActionV1.TURN_LEFT), clone.step(ActionV1.TURN_LEFT))
+
+
+# ---------------------------------------------------------------------- scoring
+def test_matching_is_one_to_one() -> None:
+    poles = np.array([[0.0, 0.0], [0.10, 0.0]])
+    # One blob between two poles can serve only one of them.
+    s = match(np.array([[0.04, 0.0]]), poles, 0.045)
+    assert s.resolved.tolist() == [True, False] and s.false_positives == 0
+    # Two blobs on one pole: one matches, the other is a false positive.
+    s = match(np.array([[0.0, 0.01], [0.0, -0.02]]), poles, 0.045)
+    assert s.resolved.tolist() == [True, False] and s.false_positives == 1
+    # Beyond tolerance nothing matches.
+    s = match(np.array([[0.0, 0.05]]), poles, 0.045)
+    assert not s.resolved.any() and s.false_positives == 1
+
+
+def test_a_blob_on_a_wall_is_not_a_false_positive() -> None:
+    walls = np.array([[0.0, 1.0, 1.0, 1.0]])
+    s = match(np.array([[0.5, 0.98], [0.5, 0.5]]), np.zeros((0, 2)), 0.045, walls)
+    assert s.false_positives == 1
+
+
+def test_compiled_batch_score_equals_linear_sum_assignment() -> None:
+    rng = np.random.default_rng(0)
+    world = WorldGrid(1.0, 1.0, 0.025)
+    ny, nx = world.shape
+    for _ in range(30):
+        log_odds = np.where(rng.random((1, ny * nx)) < 0.01, 2.0, -0.5)
+        poles = rng.uniform(0.05, 0.95, (1, 6, 2))
+        counts = np.array([6])
+        resolved, fps, nblobs = score_batch(
+            log_odds,
+            world,
+            0.5,
+            poles,
+            counts,
+            np.zeros((1, 1, 4)),
+            np.zeros(1, dtype=np.int64),
+            0.045,
+        )
+        ref = match(sonar_env.matching.blobs(log_odds[0], world, 0.5), poles[0], 0.045)
+        assert resolved[0].tolist() == ref.resolved.tolist()
+        assert fps[0] == ref.false_positives and nblobs[0] == len(ref.blobs)
+        # And the assignment is optimal: as many matches as Kuhn-Munkres finds.
+        d = np.linalg.norm(ref.blobs[:, None] - poles[0][None], axis=-1)
+        rows, cols = linear_sum_assignment(np.where(d <= 0.045, d, 1e6))
+        assert int((d[rows, cols] <= 0.045).sum()) == int(resolved.sum())
+
+
+# ---------------------------------------------------------------------- rewards and limits
+def _episode(env: gym.Env, plan: list[int], seed: int) -> float:
+    env.reset(seed=seed)
+    total = 0.0
+    for a in plan:
+        _, r, term, trunc, _ = env.step(a)
+        total += float(r)
+        if term or trunc:
+            break
+    return total
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: gym.make(ENV_ID, max_episode_steps=5),
+        lambda: gym.make(ENV_ID, max_steps=50),
+        lambda: TimeLimit(gym.make(ENV_ID), 3),
+        lambda: gym.make(ENV_ID),
+    ],
+    ids=["max_episode_steps", "max_steps", "TimeLimit", "default"],
+)
+def test_running_out_the_clock_never_beats_stop(make: object) -> None:
+    env = make()  # type: ignore[operator]
+    for seed in range(4):
+        stop = _episode(env, [ActionV1.STOP], seed)
+        acquire = _episode(env, [ActionV1.ACQUIRE] * 60, seed)
+        assert acquire < stop
+        # Potential-based: STOP first returns exactly the unresolved poles' charge.
+        info = env.unwrapped._info()
+        assert stop == pytest.approx(-2.0 * (info["n_poles"] - info["poles_resolved"]))
+
+
+def test_step_after_the_end_raises() -> None:
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    env.step(ActionV1.STOP)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(ActionV1.ACQUIRE)
+
+
+def test_infogain_pays_nothing_for_acquiring_in_place() -> None:
+    env = gym.make(ENV_ID, reward="infogain")
+    env.reset(seed=4)
+    rewards = [env.step(ActionV1.ACQUIRE)[1] for _ in range(3)]
+    assert all(r <= 0.0 for r in rewards[1:])
+
+
+# ---------------------------------------------------------------------- info
+def test_info_holds_every_key_with_the_simulator() -> None:
+    env = gym.make(ENV_ID)
+    _, info = env.reset(seed=0)
+    assert set(info) == GT_KEYS | FREE_KEYS
+    assert info["shadowed_at_start"] >= 1
+
+
+class ExternalBackend(AcquisitionBackend):
+    """A backend that is not the simulator (as a board or a recording is), serving its captures."""
+
+    def __init__(self) -> None:
+        self._sim = SimulatedBackend(Scene([(0.6, 0.0), (0.7, 0.0)]))
+        self.n_tx, self.n_rx = self._sim.n_tx, self._sim.n_rx
+        self.n_samples, self.sample_rate = self._sim.n_samples, self._sim.sample_rate
+
+    def acquire(self, pose: Pose, rng: np.random.Generator | None = None) -> Acquisition:
+        return self._sim.acquire(pose, rng)
+
+
+def test_without_ground_truth_info_has_no_ground_truth_keys() -> None:
+    env = gym.make(ENV_ID, backend=ExternalBackend(), reward="infogain")
+    _, info = env.reset(seed=0)
+    assert set(info) == FREE_KEYS
+    _, _, _, _, info = env.step(ActionV1.ACQUIRE)
+    assert set(info) == FREE_KEYS and info["blobs"] >= 1
+    with pytest.raises(ValueError, match="ground truth"):
+        gym.make(ENV_ID, backend=ExternalBackend(), reward="shadow")
+
+
+# ---------------------------------------------------------------------- layouts, randomisation
+@pytest.mark.parametrize(("task", "split"), SPLITS)
+def test_every_layout_holds_a_shadowed_pole_on_the_floor(task: str, split: str) -> None:
+    env = ActiveMappingEnv(task=task, split=split)
+    cfg = get_task(task, split)
+    for seed in range(6):
+        env.reset(seed=seed)
+        assert env.shadowed_at_start.any()
+        c = env.scene.centers
+        x0, y0, x1, y1 = env.bounds
+        assert np.all((c[:, 0] > x0) & (c[:, 0] < x1) & (c[:, 1] > y0) & (c[:, 1] < y1))
+        d = np.linalg.norm(c[:, None] - c[None], axis=-1) + np.eye(len(c))
+        assert d.min() >= cfg.layout.min_spacing - 1e-9
+
+
+def test_test_splits_differ_in_distribution() -> None:
+    for task in TASKS:
+        train, test = get_task(task, "train"), get_task(task, "test")
+        assert train.layout != test.layout and test.randomize and not train.randomize
+
+
+def test_randomisation_draws_within_its_ranges() -> None:
+    env = ActiveMappingEnv(task="cluster", split="test")
+    r = env.config.randomization
+    temps, noises = [], []
+    for seed in range(12):
+        env.reset(seed=seed)
+        sim = env.backend.simulator  # type: ignore[attr-defined]
+        temps.append(sim.medium.temperature_c)
+        assert r.humidity_pct[0] <= sim.medium.relative_humidity <= r.humidity_pct[1]
+        assert np.all(np.abs(sim.rig.rx_gain_db) <= r.gain_db) and np.all(
+            np.abs(sim.rig.tx_gain_db) <= r.gain_db
+        )
+        noises.append(sim.rig.noise_lsb / env.rig.noise_lsb)
+        sxy, sdeg = env.pose_noise_episode
+        assert r.pose_noise_xy[0] <= sxy <= r.pose_noise_xy[1]
+        assert r.pose_noise_heading_deg[0] <= sdeg <= r.pose_noise_heading_deg[1]
+    assert min(temps) >= r.temperature_c[0] and max(temps) <= r.temperature_c[1]
+    assert (
+        len(set(temps)) == 12
+        and min(noises) >= r.noise_scale[0]
+        and max(noises) <= r.noise_scale[1]
+    )
+
+
+def test_randomisation_off_keeps_the_nominal_rig() -> None:
+    env = ActiveMappingEnv(task="cluster", split="test", randomize=False)
+    env.reset(seed=0)
+    assert env.backend.simulator is env._nominal_simulator  # type: ignore[attr-defined]
+    assert env.pose_noise_episode == (0.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("scene", "what"),
+    [
+        (Scene([(5.0, 5.0)]), "off the"),
+        (Scene([(1.0, 1.0), (1.0, 1.0)]), "overlap"),
+        (Scene([(1.0, 1.0), (1.01, 1.0)]), "overlap"),
+    ],
+)
+def test_scenes_that_cannot_stand_are_refused(scene: Scene, what: str) -> None:
+    env = gym.make(ENV_ID)
+    with pytest.raises(ValueError, match=what):
+        env.reset(seed=0, options={"scene": scene})
+
+
+def test_a_fixed_scene_runs() -> None:
+    env = gym.make(ENV_ID)
+    scene = Scene([(1.6, 1.0), (1.72, 1.0), (1.55, 1.12)])
+    _, info = env.reset(seed=0, options={"scene": scene, "pose": Pose(1.0, 1.0, 0.0)})
+    assert info["n_poles"] == 3 and info["shadowed_at_start"] >= 1
+
+
+# ---------------------------------------------------------------------- motion, alignment
+def test_orbits_keep_their_pivot_in_place() -> None:
+    p = Pose(0.3, -0.2, 0.7)
+    for a, r in zip(
+        range(ActionV1.ORBIT_LEFT_NEAR, len(ActionV1), 2), (0.45, 0.60, 0.75), strict=True
+    ):
+        for action in (a, a + 1):
+            q = target_v1(p, action)
+            pivot = p.to_world(np.array([[r, 0.0]]))
+            assert np.allclose(q.to_world(np.array([[r, 0.0]])), pivot)
+            assert abs(wrap_angle(q.heading - p.heading)) == pytest.approx(math.radians(15.0))
+
+
+def test_point_alignment_recovers_a_perturbed_pose() -> None:
+    rng = np.random.default_rng(1)
+    truth = Pose(1.0, 1.0, 0.3)
+    bar = np.array([[0.60, 0.02], [0.66, -0.07], [0.55, 0.09]])
+    world = truth.to_world(bar)
+    for _ in range(20):
+        e = rng.normal(0.0, 1.0, 3) * [0.01, 0.01, math.radians(2.0)]
+        odo = Pose(truth.x + e[0], truth.y + e[1], truth.heading + e[2])
+        est = align_points(odo, bar, world)
+        assert np.abs(est.to_world(bar) - world).max() < 0.25 * max(
+            np.abs(odo.to_world(bar) - world).max(), 0.004
+        )
+
+
+def test_odometry_noise_does_not_collapse_mapping() -> None:
+    # The same scenes and plan under 1 cm / 2 deg odometry noise, with and without alignment.
+    plan = [ActionV1.ORBIT_LEFT_MID] * 3 + [ActionV1.ORBIT_RIGHT_MID] * 6
+    scene = Scene([(1.6, 1.0), (1.72, 1.0), (1.57, 1.13)])
+    resolved = {}
+    off = PointAlignmentConfig(min_pairs=99)
+    for name, noise, alignment in (
+        ("exact", (0.0, 0.0), None),
+        ("aligned", (0.01, 2.0), None),
+        ("odometry", (0.01, 2.0), off),
+    ):
+        env = ActiveMappingEnv(task="cluster", pose_noise=noise, alignment=alignment)
+        total = 0
+        for seed in range(8):
+            env.reset(seed=seed, options={"scene": scene, "pose": Pose(1.0, 1.0, 0.0)})
+            for a in plan:
+                _, _, _, _, info = env.step(a)
+            total += info["poles_resolved"]
+        resolved[name] = total / (8 * len(scene))
+    assert resolved["exact"] > 0.9
+    assert resolved["aligned"] >= 0.7 and resolved["aligned"] >= resolved["odometry"] + 0.15
+
+
+def test_render_rgb_array() -> None:
+    env = gym.make(ENV_ID, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(ActionV1.TURN_LEFT)
+    frame = env.render()
+    assert isinstance(frame, np.ndarray) and frame.dtype == np.uint8 and frame.ndim == 3
