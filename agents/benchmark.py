@@ -391,6 +391,43 @@ def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -
     plt.close(fig)
 
 
+def plot_learning_curves(out: dict[str, Any], path: Path) -> bool:
+    """The shipped PPOs' training curves (exact maps, train split) with the baselines' lines.
+
+    Reads ``agents/policies/ppo_<task>.curve.json``; the horizontal lines are the
+    benchmark's test-split exact-map rates of the other policies. False if no curve exists.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from agents.policies_v1 import POLICY_DIR
+
+    tasks = [t for t in out["results"] if (POLICY_DIR / f"ppo_{t}.curve.json").exists()]
+    if not tasks:
+        return False
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.0 * len(tasks), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        points = json.loads((POLICY_DIR / f"ppo_{task}.curve.json").read_text())
+        t = [p["timesteps"] for p in points]
+        ax.plot(t, [p["exact_map_rate"] for p in points], color="k", label="PPO (train episodes)")
+        for i, (name, r) in enumerate(out["results"][task].items()):
+            if name.startswith("ppo"):
+                continue
+            ax.axhline(r["exact_map_rate"], color=f"C{i}", ls="--", lw=1, label=f"{name} (test)")
+        ax.set_xlabel("PPO timesteps (after behaviour cloning)")
+        ax.set_ylabel("exact-map rate")
+        ax.set_ylim(0, 1)
+        ax.set_title(task)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
 def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> list[Path]:
     """Leaderboard and figures into ``directory``; the paths written."""
     directory.mkdir(parents=True, exist_ok=True)
@@ -402,6 +439,8 @@ def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> l
     written[0].write_text(leaderboard(out))
     plot_rates(out, written[1])
     plot_exact_vs_moves(out, written[2])
+    if plot_learning_curves(out, directory / "learning_curves.png"):
+        written.append(directory / "learning_curves.png")
     if strips:
         for task, rows in out["results"].items():
             # The strip shows the best policy's first test episode.

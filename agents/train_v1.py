@@ -267,12 +267,9 @@ def train_v1(
                 teacher, demo_env, int(bc.get("transitions", 20_000)), float(model.gamma)
             )
             demo_env.close()
-            np.savez_compressed(
-                out / "demonstrations.npz",
-                actions=acts,
-                returns=rets,
-                **{f"obs_{k}": v for k, v in obs.items()},
-            )
+            arrays: dict[str, Any] = {"actions": acts, "returns": rets}
+            arrays.update({f"obs_{k}": v for k, v in obs.items()})
+            np.savez_compressed(out / "demonstrations.npz", **arrays)
         losses = behaviour_clone(
             model,
             obs,

@@ -235,7 +235,9 @@ def test_band_noise_filter_is_the_minimum_phase_unit_variance_recursion():
     assert np.allclose(np.abs(roots), math.exp(-1 / (Rig.paper().ring_time * 200e3)))
 
 
-@pytest.mark.parametrize("physics", [PhysicsModel(), PhysicsModel("centre", "band"), LEGACY])
+@pytest.mark.parametrize(
+    "physics", [PhysicsModel(), PhysicsModel(noise="band"), PhysicsModel("centre", "band"), LEGACY]
+)
 @pytest.mark.parametrize("second_order", [False, True])
 def test_gated_and_batched_captures_are_the_whole_capture(physics, second_order):
     sim = EchoSimulator(second_order=second_order, physics=physics)
@@ -273,10 +275,11 @@ def test_shadow_labels_do_not_depend_on_the_physics():
 
 
 def test_physics_model_options_and_names():
-    assert PhysicsModel() == PhysicsModel("specular", "band")
+    assert PhysicsModel() == PhysicsModel("specular", "white")
+    assert PhysicsModel.named("band") == PhysicsModel("specular", "band")
     assert PhysicsModel().name == "current" and LEGACY.name == "legacy"
     assert PhysicsModel.named("legacy") == LEGACY
-    assert PhysicsModel("specular", "white").name == "directivity=specular,noise=white"
+    assert PhysicsModel("centre", "band").name == "directivity=centre,noise=band"
     with pytest.raises(ValueError, match="directivity"):
         PhysicsModel("centroid", "band")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="noise"):

@@ -164,9 +164,17 @@ def test_benchmark_json_leaderboard_and_figures(tmp_path) -> None:
     # Paired: every policy played the same scenes.
     seeds = {p: [e["seed"] for e in out["per_episode"]["cluster"][p]] for p in ("static", "random")}
     assert seeds["static"] == seeds["random"]
-    for path in write_report(out, tmp_path):
+    for path in write_report(out, tmp_path, strips=False):
         data = path.read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" or path.suffix == ".md"
     assert "| static |" in (tmp_path / "leaderboard.md").read_text()
     with pytest.raises(ValueError, match="unknown"):
         benchmark(["nowhere"], ["static"], 1, 0)
+
+
+@pytest.mark.slow
+def test_episode_strip_is_a_png(tmp_path) -> None:
+    from agents.benchmark import plot_strip
+
+    plot_strip("cluster", "heuristic", 5, tmp_path / "strip.png")
+    assert (tmp_path / "strip.png").read_bytes()[:4] == b"\x89PNG"

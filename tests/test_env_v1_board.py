@@ -12,8 +12,9 @@ from sonar_env.board.emulator import BoardEmulator, EmulatedBoard
 from sonar_env.robot import ActionV1
 from sonar_env.sensing import simulated_background
 
-SCENE = Scene([(1.60, 1.00), (1.72, 1.00), (1.57, 1.13)])
-START = Pose(1.0, 1.0, 0.0)
+# In the board's frame: the bar starts at its origin, facing +x.
+SCENE = Scene([(0.60, 0.00), (0.72, 0.00), (0.57, 0.13)])
+START = Pose(0.0, 0.0, 0.0)
 
 
 def test_v1_on_the_emulator_equals_the_simulator() -> None:
@@ -29,7 +30,9 @@ def test_v1_on_the_emulator_equals_the_simulator() -> None:
                 randomize=False,
                 background=simulated_background(rig, Medium()),
             )
-            sim_env = gym.make(sonar_env.ENV_ID_V1, reward="infogain", randomize=False)
+            world = board_env.unwrapped.world  # type: ignore[attr-defined]
+            assert world.origin == (-0.3, -1.0)
+            sim_env = gym.make(sonar_env.ENV_ID_V1, reward="infogain", randomize=False, world=world)
             assert board_env.spec is not None and board_env.spec.nondeterministic
             assert sim_env.spec is not None and not sim_env.spec.nondeterministic
             obs_b, info_b = board_env.reset(seed=3, options={"pose": START})

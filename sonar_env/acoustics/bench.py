@@ -1,6 +1,6 @@
 """``sonar-env bench sim``: full-matrix acquisitions per second of a 5-pole scene, one core.
 
-The simulator's default physics (``PhysicsModel()``: specular-point directivity, receive-band
+The simulator's default physics (``PhysicsModel()``: specular-point directivity, white
 noise) is what is timed; the report names it.
 """
 

@@ -21,6 +21,12 @@ result names the model it was made with:
 
 Ranges, delays, echo strengths and shadow transmissions are the same in both models
 (shadowing labels do not depend on this option).
+
+The current model reads directivity at the specular point and keeps the noise white; band
+noise is the option ``PhysicsModel(noise="band")`` (``--physics band``). It changed no
+complex-variant score of the paper table (docs/physics.md) and costs 1.7x per gated
+capture (7.4 against 4.3 ms for 64 captures of the v1 range gate), which in an RL loop is
+most of a step's simulation.
 """
 
 from __future__ import annotations
@@ -46,12 +52,12 @@ class PhysicsModel:
         directivity: ``"specular"`` reads each path's piston directivity toward the
             specular point on the pole, for first- and second-order paths; ``"centre"``
             toward the pole's centre (the legacy approximation).
-        noise: ``"band"`` shapes the analogue noise by the receive resonance (Q, f0 of the
-            rig), ``"white"`` leaves it white; ``Rig.noise_lsb`` rms either way.
+        noise: ``"white"`` leaves the analogue noise white (the default); ``"band"`` shapes
+            it by the receive resonance (Q, f0 of the rig); ``Rig.noise_lsb`` rms either way.
     """
 
     directivity: Directivity = "specular"
-    noise: NoiseShape = "band"
+    noise: NoiseShape = "white"
 
     def __post_init__(self) -> None:
         if self.directivity not in get_args(Directivity):
@@ -71,7 +77,7 @@ class PhysicsModel:
 
     @classmethod
     def named(cls, name: str) -> PhysicsModel:
-        """The model called ``name``: ``"legacy"`` or ``"current"`` (see :data:`PHYSICS_MODELS`).
+        """The model called ``name``: ``"legacy"``, ``"current"`` or ``"band"`` (:data:`PHYSICS_MODELS`).
 
         Raises:
             ValueError: For any other name.
@@ -85,7 +91,7 @@ class PhysicsModel:
 
     @property
     def name(self) -> str:
-        """``"legacy"``, ``"current"``, or ``"directivity=...,noise=..."`` for a mix."""
+        """``"legacy"``, ``"current"``, ``"band"``, or ``"directivity=...,noise=..."``."""
         for key, model in PHYSICS_MODELS.items():
             if model == self:
                 return key
@@ -96,4 +102,5 @@ class PhysicsModel:
 PHYSICS_MODELS: dict[str, PhysicsModel] = {
     "legacy": PhysicsModel(directivity="centre", noise="white"),
     "current": PhysicsModel(),
+    "band": PhysicsModel(noise="band"),
 }

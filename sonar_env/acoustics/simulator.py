@@ -87,7 +87,7 @@ class EchoSimulator:
         second_order: Include pole -> pole -> receiver reflections.
         oversample: Sub-sample phases of the pulse table.
         physics: Directivity at the specular point or the centre, band or white noise;
-            ``PhysicsModel()`` (the current model: specular, band) by default,
+            ``PhysicsModel()`` (the current model: specular, white noise) by default,
             ``PhysicsModel.legacy()`` for the captures of before issue 15, bit for bit.
     """
 

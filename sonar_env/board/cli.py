@@ -121,7 +121,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     emulate.add_argument(
         "--physics",
-        choices=("current", "legacy"),
+        choices=("current", "band", "legacy"),
         default="current",
         help="the simulator's physics; legacy gives SonarMapping-v0's captures (default: current)",
     )

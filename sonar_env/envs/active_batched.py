@@ -112,6 +112,10 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         self.num_envs = int(num_envs)
         self.envs = [ActiveMappingEnv(**kwargs) for _ in range(self.num_envs)]
         first = self.envs[0]
+        # One nominal simulator for the batch, so that its captures are one acquire_batch
+        # (a randomised episode still gets a simulator of its own).
+        for env in self.envs[1:]:
+            env._nominal_simulator = env.backend.simulator = first._nominal_simulator  # type: ignore[attr-defined]
         limit = (
             first.max_steps
             if max_episode_steps is None

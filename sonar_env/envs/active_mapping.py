@@ -205,6 +205,9 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
     * ``backend``: an :class:`~sonar_env.backends.base.AcquisitionBackend` (a board, a
       recording); ``None``: the simulator. Without the simulator only ``reward="infogain"``.
     * ``sensing_matrix``: a :class:`recon.SensingMatrix` or a calibration file of the V1 ROI.
+    * ``world``: the map's grid (a :class:`~sonar_env.mapping.WorldGrid`); default: the
+      task's, and on a board or a recording the same size laid with the start pose (the
+      backend's frame origin) 0.3 m in from its -x edge, half-way across.
     * ``fusion``, ``rewards``, ``rig``, ``medium``, ``alignment``: configuration dataclasses.
 
     ## Version History
@@ -243,6 +246,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         rig: Rig | None = None,
         medium: Medium | None = None,
         alignment: PointAlignmentConfig | None = None,
+        world: WorldGrid | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -271,8 +275,8 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             Scene(), rig=rig or Rig.paper(), medium=medium or Medium()
         )
         self._simulated = isinstance(self.backend, SimulatedBackend)
-        self.world: WorldGrid = self.config.world
-        if not self._simulated:
+        self.world: WorldGrid = world or self.config.world
+        if world is None and not self._simulated:
             # A board or a recording starts at its own frame's origin, facing +x: the map is
             # laid with that pose 0.3 m in from its -x edge, half-way across.
             self.world = replace(self.world, origin=(-0.3, -self.world.height / 2))
@@ -728,15 +732,20 @@ def egocentric(
     even, as ``np.rint``) and views x 17 saturating at 15; 255 in both off the map.
     """
     x0, y0, res, nx, ny = grid
+    inv = 1.0 / res
+    # Along a row the window's cell centres step by one cell to the right (-y in the bar's
+    # frame): a constant world step, added rather than recomputed.
+    step_x, step_y = sin_h * EGO_RESOLUTION, -cos_h * EGO_RESOLUTION
+    by0 = EGO_CELLS * EGO_RESOLUTION / 2 - 0.5 * EGO_RESOLUTION
     for r in range(EGO_CELLS):
         bx = (r + 0.5) * EGO_RESOLUTION - EGO_BEHIND
+        wx = (px + cos_h * bx - sin_h * by0 - x0) * inv
+        wy = (py + sin_h * bx + cos_h * by0 - y0) * inv
+        sx, sy = step_x * inv, step_y * inv
         for c in range(EGO_CELLS):
-            by = EGO_CELLS * EGO_RESOLUTION / 2 - (c + 0.5) * EGO_RESOLUTION
-            wx = px + cos_h * bx - sin_h * by
-            wy = py + sin_h * bx + cos_h * by
-            ix = math.floor((wx - x0) / res)
-            iy = math.floor((wy - y0) / res)
             k = r * EGO_CELLS + c
+            ix = math.floor(wx + c * sx)
+            iy = math.floor(wy + c * sy)
             if ix < 0 or ix >= nx or iy < 0 or iy >= ny:
                 occupancy[k] = 255
                 observed[k] = 255

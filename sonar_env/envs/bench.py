@@ -1,4 +1,4 @@
-"""`sonar-env bench env`: environment steps per second, one env and vectorised.
+"""`sonar-env bench env`: environment steps per second, one env and vectorised, v0 and v1.
 
 Random actions from a seeded action space; episodes that end are reset inside the timed
 loop, so the numbers include scene generation and the first acquisition of each episode.
@@ -18,7 +18,8 @@ import gymnasium as gym
 import numpy as np
 
 from sonar_env.blas import single_thread_blas
-from sonar_env.envs import ENV_ID, register_envs
+from sonar_env.envs import ENV_ID, ENV_ID_V1, register_envs
+from sonar_env.tasks import TASKS
 
 
 def _time(step: Any, seconds: float) -> float:
@@ -33,9 +34,9 @@ def _time(step: Any, seconds: float) -> float:
     return n / elapsed
 
 
-def single_steps_per_s(seconds: float, seed: int = 0) -> float:
+def single_steps_per_s(seconds: float, seed: int = 0, env_id: str = ENV_ID, **kwargs: Any) -> float:
     """Steps per second of one ``gym.make`` env (wrappers included)."""
-    env = gym.make(ENV_ID)
+    env = gym.make(env_id, **kwargs)
     env.reset(seed=seed)
     env.action_space.seed(seed)
 
@@ -50,13 +51,13 @@ def single_steps_per_s(seconds: float, seed: int = 0) -> float:
 
 
 def vector_steps_per_s(
-    mode: str, n_envs: int, seconds: float, seed: int = 0, **kwargs: Any
+    mode: str, n_envs: int, seconds: float, seed: int = 0, env_id: str = ENV_ID, **kwargs: Any
 ) -> float:
     """Env steps per second (summed over sub-envs) of ``gym.make_vec``; vector envs autoreset.
 
     ``kwargs`` go to the env (``workers=W`` for the sharded batched env).
     """
-    vec = gym.make_vec(ENV_ID, num_envs=n_envs, vectorization_mode=mode, **kwargs)
+    vec = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode=mode, **kwargs)
     vec.reset(seed=seed)
     vec.action_space.seed(seed)
     rate = _time(lambda: vec.step(vec.action_space.sample()), seconds) * n_envs
@@ -126,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
     vector: dict[str, float] = {}
     for mode, n in (("sync", 8), ("async", 2), ("async", 4)):
         vector[f"{mode}_{n}"] = vector_steps_per_s(mode, n, args.seconds)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    cores = cores or os.cpu_count() or 1
     if gym.spec(ENV_ID).vector_entry_point is not None:
         for n in (16, 64):
             vector[f"vector_entry_point_{n}"] = vector_steps_per_s(
@@ -133,8 +136,6 @@ def run(args: argparse.Namespace) -> int:
             )
         # The batched env sharded over the cores this process may use, one shard per
         # process (this one too).
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-        cores = cores or os.cpu_count() or 1
         for n in (64, 128):
             workers = min(cores, n)
             if workers > 1:
@@ -145,16 +146,24 @@ def run(args: argparse.Namespace) -> int:
     form, n_best = best.rsplit("_", 1)
     mode, _, workers_best = form.partition("_workers")
     reference = reference_calls_per_s(args.seconds)
-    # SB3's VecEnv: the adapter of the batched env in its best form, and DummyVecEnv of as
-    # many single envs, in the same run (their ratio is what the adapter is for).
-    sb3: dict[str, float] = {}
-    if gym.spec(ENV_ID).vector_entry_point is not None:
-        n_sb3 = int(n_best) if mode == "vector_entry_point" else 64
-        w_sb3 = int(workers_best) if mode == "vector_entry_point" and workers_best else 1
-        sb3["sb3_steps_per_s"] = sb3_steps_per_s(ENV_ID, n_sb3, args.seconds, workers=w_sb3)
-        sb3["sb3_dummy_steps_per_s"] = sb3_steps_per_s(ENV_ID, n_sb3, args.seconds, dummy=True)
-        sb3["sb3_n_envs"], sb3["sb3_workers"] = n_sb3, w_sb3
-        sb3["sb3_ratio_to_dummy"] = sb3["sb3_steps_per_s"] / sb3["sb3_dummy_steps_per_s"]
+    v1 = v1_rates(args.seconds, cores)
+    # SB3's VecEnv on SonarMapping-v1's cluster task (what `sonar-env train --env v1` feeds
+    # PPO): the adapter of the batched env in its best form, and DummyVecEnv of as many
+    # single envs, in the same run (their ratio is what the adapter is for).
+    form1 = v1["cluster"]["best"]
+    n_sb3, w_sb3 = int(form1["n_envs"]), int(form1["workers"])
+    sb3: dict[str, Any] = {
+        "sb3_steps_per_s": sb3_steps_per_s(
+            ENV_ID_V1, n_sb3, args.seconds, workers=w_sb3, task="cluster"
+        ),
+        "sb3_dummy_steps_per_s": sb3_steps_per_s(
+            ENV_ID_V1, n_sb3, args.seconds, dummy=True, task="cluster"
+        ),
+        "sb3_env": f"{ENV_ID_V1} task=cluster",
+        "sb3_n_envs": n_sb3,
+        "sb3_workers": w_sb3,
+    }
+    sb3["sb3_ratio_to_dummy"] = sb3["sb3_steps_per_s"] / sb3["sb3_dummy_steps_per_s"]
     out = {
         "steps_per_s_single": single,
         "steps_per_s_vector": vector[best],
@@ -169,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
         "single_per_reference": single / reference,
         "vector_per_reference": vector[best] / reference,
         **sb3,
+        "v1": v1,
         "env": ENV_ID,
         "what": "random actions, resets inside the timed loop, default config (OMP-C, baseband H)",
         "cpu_count": os.cpu_count(),
@@ -192,6 +202,35 @@ def run(args: argparse.Namespace) -> int:
                 )
                 if k in out
             }
+            | {f"v1_{t}_steps_per_s_vector": r["steps_per_s_vector"] for t, r in v1.items()}
         )
     )
     return 0
+
+
+def v1_rates(seconds: float, cores: int) -> dict[str, dict[str, Any]]:
+    """SonarMapping-v1's steps per second per task (train split).
+
+    One env, and the batched env in its best form: 64 sub-envs in this process, or 64 or
+    128 sharded over the cores.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for task in sorted(TASKS):
+        forms = {
+            (64, 1): vector_steps_per_s(
+                "vector_entry_point", 64, seconds, env_id=ENV_ID_V1, task=task
+            )
+        }
+        if cores > 1:
+            for n in (64, 128):
+                forms[(n, cores)] = vector_steps_per_s(
+                    "vector_entry_point", n, seconds, env_id=ENV_ID_V1, workers=cores, task=task
+                )
+        (n, w), rate = max(forms.items(), key=lambda kv: kv[1])
+        out[task] = {
+            "steps_per_s_single": single_steps_per_s(seconds, env_id=ENV_ID_V1, task=task),
+            "steps_per_s_vector": rate,
+            "best": {"n_envs": n, "workers": w},
+            "vector_all": {f"n{k[0]}_workers{k[1]}": v for k, v in forms.items()},
+        }
+    return out

@@ -107,10 +107,11 @@ class MujocoMappingEnv(ActiveMappingEnv):
     capture on the board's clock, each shot from the pose the bar has when it fires.
 
     What changes from the kinematic v1: the robot slips, so its believed pose (wheel and
-    gyro odometry) drifts from the truth; poles,
-    walls and boxes stop it by contact instead of refusing the move (a move not reached in
-    ``move_timeout_s`` is *blocked*); only a target off the floor of an open arena is
-    refused. Boxes echo only from their faces that look at the bar.
+    gyro odometry) drifts from the truth; poles, walls and boxes stop it by contact instead
+    of refusing the move (the robot's bumper stops a move that touches one and backs off:
+    the move is *blocked*, as is one not reached in ``move_timeout_s``); only a target off
+    the floor of an open arena is refused. Boxes echo only from their faces that look at
+    the bar.
 
     ## Action Space, Observation Space, Rewards, Episode End
 
