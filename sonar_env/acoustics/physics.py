@@ -77,7 +77,7 @@ class PhysicsModel:
 
     @classmethod
     def named(cls, name: str) -> PhysicsModel:
-        """The model called ``name``: ``"legacy"``, ``"current"`` or ``"band"`` (:data:`PHYSICS_MODELS`).
+        """The model called ``name``: ``"legacy"``, ``"current"`` or ``"band"``.
 
         Raises:
             ValueError: For any other name.
