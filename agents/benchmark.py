@@ -443,9 +443,11 @@ def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> l
         written.append(directory / "learning_curves.png")
     if strips:
         for task, rows in out["results"].items():
-            # The strip shows the best policy's first test episode.
+            # The best policy's first test episode that ends in an exact map (what solving
+            # the task looks like), else its first; the title says which.
             best = max(rows, key=lambda p: rows[p]["exact_map_rate"])
-            seed = out["per_episode"][task][best][0]["seed"]
+            eps = out["per_episode"][task][best]
+            seed = next((e["seed"] for e in eps if e["exact_map"]), eps[0]["seed"])
             path = directory / f"strip_{task}.png"
             plot_strip(task, best, seed, path)
             written.append(path)
