@@ -75,8 +75,12 @@ def run_episodes_v1(
     seeds: list[int],
     split: str = "test",
     env_kwargs: dict[str, Any] | None = None,
+    reset_options: dict[str, Any] | None = None,
 ) -> list[EpisodeV1]:
-    """Play ``policy`` on ``task``'s ``split`` for one episode per reset seed."""
+    """Play ``policy`` on ``task``'s ``split`` for one episode per reset seed.
+
+    ``reset_options`` go to every ``reset`` (a replay's recorded start pose).
+    """
     import gymnasium as gym
 
     from agents.policies_v1 import load_policy
@@ -92,7 +96,7 @@ def run_episodes_v1(
     out = []
     try:
         for s in seeds:
-            obs, info = env.reset(seed=int(s))
+            obs, info = env.reset(seed=int(s), options=reset_options)
             start, total, actions = True, 0.0, []
             while True:
                 a, _ = pol.predict(obs, episode_start=np.array([start]), deterministic=True)

@@ -47,6 +47,7 @@ def evaluate_v1(
     episodes: int,
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
+    reset_options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on ``task``/``split``; the JSON-ready summary.
 
@@ -60,14 +61,22 @@ def evaluate_v1(
     if task not in sonar_env.TASKS:
         raise ValueError(f"--task must be one of {sorted(sonar_env.TASKS)}, got {task!r}")
     kwargs = env_kwargs or {}
-    eps = run_episodes_v1(policy, task, episode_seeds(seed, episodes), split, kwargs)
+    eps = run_episodes_v1(policy, task, episode_seeds(seed, episodes), split, kwargs, reset_options)
     return {
         "policy": policy,
         "seed": seed,
         "env": "sonar_env/SonarMapping-v1",
         "task": task,
         "split": split,
-        "env_kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in kwargs.items()},
+        # A backend object (a replay) is named, not serialised.
+        "env_kwargs": {
+            k: list(v)
+            if isinstance(v, tuple)
+            else v
+            if isinstance(v, (str, int, float, bool))
+            else repr(v)
+            for k, v in kwargs.items()
+        },
         **summarise_v1(eps, seed),
         "per_episode": [asdict(e) for e in eps],
     }
@@ -81,7 +90,17 @@ def run_v1(args: argparse.Namespace) -> int:
     noise = parse_pose_noise(args.pose_noise)
     if noise is not None:
         kwargs["pose_noise"] = noise
-    out = evaluate_v1(args.policy, args.task, args.split, args.episodes, args.seed, kwargs)
+    reset_options = None
+    if args.backend.startswith("replay:"):
+        from sonar_env.backends.replay import replay_env_kwargs
+
+        replay_kwargs, reset_options = replay_env_kwargs(args.backend[len("replay:") :])
+        kwargs.update(replay_kwargs)
+    elif args.backend != "sim":
+        raise ValueError(f"--backend must be 'sim' or 'replay:RUN.h5', got {args.backend!r}")
+    out = evaluate_v1(
+        args.policy, args.task, args.split, args.episodes, args.seed, kwargs, reset_options
+    )
     keys = [
         "episodes",
         "shadowed_resolved_rate",

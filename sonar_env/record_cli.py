@@ -25,6 +25,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from sonar_env.backends.base import AcquisitionBackend
 from sonar_env.geometry import Pose
 from sonar_env.scene import Scene
@@ -221,7 +223,7 @@ def _record_policy(
         done, state, first = False, None, True
         while not done:
             action, state = policy.predict(
-                obs, state=state, episode_start=first, deterministic=True
+                obs, state=state, episode_start=np.array([first]), deterministic=True
             )
             first = False
             backend.step += 1

@@ -275,6 +275,11 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             Scene(), rig=rig or Rig.paper(), medium=medium or Medium()
         )
         self._simulated = isinstance(self.backend, SimulatedBackend)
+        # A recording of a known scene (the emulator's) carries its ground truth: a replay
+        # is then scored as the simulator is. A board knows none.
+        truth = None if self._simulated else getattr(self.backend, "scene", None)
+        self._truth: Scene | None = truth if isinstance(truth, Scene) else None
+        self._scored = self._simulated or self._truth is not None
         self.world: WorldGrid = world or self.config.world
         if world is None and not self._simulated:
             # A board or a recording starts at its own frame's origin, facing +x: the map is
@@ -290,10 +295,10 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             V1_ROI, self.rig, self.medium
         )
         self.roi = self.sensing_matrix.grid
-        if reward == "shadow" and not self._simulated:
+        if reward == "shadow" and not self._scored:
             raise ValueError(
-                "reward='shadow' needs ground truth, which only the simulator has: "
-                "use reward='infogain' with a recording or the board"
+                "reward='shadow' needs ground truth, which only the simulator (or a recording "
+                "of a known scene) has: use reward='infogain' with the board"
             )
         check = getattr(self.backend, "check_sensing_matrix", None)
         if check is not None:  # a board checks its HELLO rig against H before any capture
@@ -475,9 +480,14 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             )
             layout = Layout(scene, start, self._labeller.shadowed(scene, start), self._world_rect())
         elif not self._simulated:
-            # A board or a recording: the world is what it is; nothing is drawn or labelled.
-            layout = Layout(Scene(), pose or Pose(), np.zeros(0, dtype=bool), self._world_rect())
-            return layout
+            # A board or a recording: the world is what it is; nothing is drawn. A recording
+            # of a known scene is labelled from its truth.
+            start = pose or Pose()
+            if self._truth is None:
+                return Layout(Scene(), start, np.zeros(0, dtype=bool), self._world_rect())
+            return Layout(
+                self._truth, start, self._labeller.shadowed(self._truth, start), self._world_rect()
+            )
         else:
             layout = self.generator.sample(self.np_random)
             if pose is not None:
@@ -676,7 +686,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             "pose": self.pose.as_array(),
             "blobs": len(s.blobs),
         }
-        if self._simulated:
+        if self._scored:
             res, sh = s.resolved.tolist(), self.shadowed_at_start.tolist()
             info.update(
                 n_poles=len(res),
