@@ -95,9 +95,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "and operator on a board (default: %(default)s)",
     )
     what = parser.add_mutually_exclusive_group(required=True)
-    what.add_argument("--poses", help="a pose-grid file to visit (JSON or x,y,heading_deg lines)")
     what.add_argument(
-        "--policy", help="a policy to run in the env: static, random, heuristic, nbv, ppo, a path"
+        "--poses",
+        help="a pose-grid file to visit, JSON or x,y,heading_deg lines (this or --policy; "
+        "no default)",
+    )
+    what.add_argument(
+        "--policy",
+        help="a policy to run in SonarMapping-v1 (cluster): static, random, heuristic, nbv, "
+        "openloop, ppo, ppo_infogain or a model path (this or --poses; no default)",
     )
     parser.add_argument(
         "--episodes", type=int, default=1, help="policy episodes (default: %(default)s)"

@@ -30,13 +30,18 @@ from sonar_env.geometry import Pose
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env bench board`."""
     where = parser.add_mutually_exclusive_group(required=True)
-    where.add_argument("--port", help="a board's port or pyserial URL (this or --emulate)")
+    where.add_argument(
+        "--port", help="a board's port or pyserial URL (this or --emulate; no default)"
+    )
     where.add_argument(
         "--emulate",
         action="store_true",
-        help="start `sonar-env board emulate --noise-free` in a subprocess and use it",
+        help="start `sonar-env board emulate --noise-free` in a subprocess and use it "
+        "(default: off)",
     )
-    parser.add_argument("--json", type=Path, required=True, help="where to write the results")
+    parser.add_argument(
+        "--json", type=Path, required=True, help="where to write the results (required)"
+    )
     parser.add_argument(
         "--acquisitions", type=int, default=200, help="timed acquisitions (default: 200)"
     )

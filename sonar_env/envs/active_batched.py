@@ -17,7 +17,7 @@ from sonar_env.envs.active_mapping import (
     egocentric_batch,
     infogain_values,
 )
-from sonar_env.envs.batched import VectorStep, reset_arguments
+from sonar_env.envs.batched import VectorStep, check_batch_arguments, reset_arguments
 from sonar_env.mapping import fuse_batch
 from sonar_env.matching import score_batch
 from sonar_env.robot import ActionV1, motion_cost
@@ -91,23 +91,7 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
     def __init__(
         self, num_envs: int, *, max_episode_steps: int | None = None, **kwargs: Any
     ) -> None:
-        if int(num_envs) != num_envs or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if max_episode_steps is not None and (
-            int(max_episode_steps) != max_episode_steps or max_episode_steps < 1
-        ):
-            raise ValueError(
-                f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}"
-            )
-        if kwargs.get("render_mode") is not None:
-            raise ValueError(
-                "the batched v1 env does not render: use vectorization_mode='sync' to render"
-            )
-        if kwargs.get("backend") is not None:
-            raise ValueError(
-                "the batched v1 env simulates its captures: "
-                "a backend needs vectorization_mode='sync'"
-            )
+        check_batch_arguments("BatchedActiveMappingEnv", num_envs, max_episode_steps, kwargs)
         kwargs.pop("render_mode", None)
         self.num_envs = int(num_envs)
         self.envs = [ActiveMappingEnv(**kwargs) for _ in range(self.num_envs)]

@@ -76,6 +76,31 @@ def reset_arguments(
     return seeds, mask, options
 
 
+def check_batch_arguments(
+    name: str, num_envs: int, max_episode_steps: int | None, kwargs: dict[str, Any]
+) -> None:
+    """The checks every batched env makes of its arguments before building anything.
+
+    Raises:
+        ValueError: On a bad ``num_envs`` or ``max_episode_steps``, a ``render_mode`` (a
+            batch does not render) or a ``backend`` (a batch is simulated).
+    """
+    if int(num_envs) != num_envs or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+    if max_episode_steps is not None and (
+        int(max_episode_steps) != max_episode_steps or max_episode_steps < 1
+    ):
+        raise ValueError(
+            f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}"
+        )
+    if kwargs.get("render_mode") is not None:
+        raise ValueError(f"{name} does not render: use vectorization_mode='sync' to render")
+    if kwargs.get("backend") is not None:
+        raise ValueError(
+            f"{name} simulates its captures: a backend needs vectorization_mode='sync'"
+        )
+
+
 #: Solvers whose batch solve is vectorised over the batch (recon._greedy).
 BATCHED_SOLVERS = ("omp", "ols")
 
@@ -152,23 +177,7 @@ class BatchedSonarMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], ND
     def __init__(
         self, num_envs: int, *, max_episode_steps: int | None = None, **kwargs: Any
     ) -> None:
-        if int(num_envs) != num_envs or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if max_episode_steps is not None and (
-            int(max_episode_steps) != max_episode_steps or max_episode_steps < 1
-        ):
-            raise ValueError(
-                f"max_episode_steps must be a positive integer or None, got {max_episode_steps!r}"
-            )
-        if kwargs.get("render_mode") is not None:
-            raise ValueError(
-                "BatchedSonarMappingEnv does not render: use vectorization_mode='sync' to render"
-            )
-        if kwargs.get("backend") is not None:
-            raise ValueError(
-                "BatchedSonarMappingEnv simulates its captures: "
-                "a backend needs vectorization_mode='sync'"
-            )
+        check_batch_arguments("BatchedSonarMappingEnv", num_envs, max_episode_steps, kwargs)
         if kwargs.get("solver", "omp") not in BATCHED_SOLVERS:
             raise ValueError(
                 f"BatchedSonarMappingEnv solves with {BATCHED_SOLVERS}, "
