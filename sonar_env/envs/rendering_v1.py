@@ -23,6 +23,7 @@ class RenderedActiveEnv(Protocol):
     pose: Pose
     true_pose: Pose
     roi: RoiGrid
+    bounds: tuple[float, float, float, float]
     _steps: int
     _last_reward: float
 
@@ -67,11 +68,13 @@ def draw_axes(ax: Any, env: RenderedActiveEnv, title: str | None = None) -> None
     if (t.x, t.y) != (p.x, p.y):
         ax.plot([t.x], [t.y], "x", color="tab:purple", ms=6)
     # A one-metre scale bar in the lower left.
-    sx, sy = x0 + 0.1, y0 + 0.08
+    sx, sy = max(x0, env.bounds[0] - 0.1) + 0.1, max(y0, env.bounds[1] - 0.1) + 0.08
     ax.plot([sx, sx + 1.0], [sy, sy], color="k", lw=3)
     ax.text(sx + 0.5, sy + 0.04, "1 m", ha="center", fontsize=8)
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
+    # The floor the bar may stand on (a room is smaller than its world grid), with a margin.
+    x0b, y0b, x1b, y1b = env.bounds
+    ax.set_xlim(max(extent[0], x0b - 0.1), min(extent[1], x1b + 0.1))
+    ax.set_ylim(max(extent[2], y0b - 0.1), min(extent[3], y1b + 0.1))
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
