@@ -17,12 +17,17 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agents.rollouts import (
+    EpisodeV1,
+    run_episodes_v1,
+    summarise_v1,
+)
 from agents.seeding import episode_seeds
 from sonar_env.blas import single_thread_blas
 
@@ -30,157 +35,6 @@ TASK_NAMES = ("cluster", "multi", "room")
 DEFAULT_POLICIES = ("static", "random", "heuristic", "nbv", "openloop", "ppo")
 #: Episodes per Ray task: large enough that building the env (about a second) is amortised.
 CHUNK = 25
-
-
-@dataclass
-class EpisodeV1:
-    """One v1 episode's end state (from the last step's info) and its cost."""
-
-    seed: int
-    n_poles: int
-    poles_resolved: int
-    shadowed_at_start: int
-    shadowed_resolved: int
-    false_positives: int
-    exact_map: bool
-    moves: int
-    path_length: float
-    steps: int
-    reward: float
-    actions: list[int] = field(default_factory=list)
-
-
-def parse_pose_noise(text: str | None) -> tuple[float, float] | None:
-    """``"METRES,DEGREES"`` as a tuple (None stays None).
-
-    Raises:
-        ValueError: If the text is not two non-negative numbers.
-    """
-    if text is None:
-        return None
-    try:
-        m, d = (float(v) for v in text.split(","))
-    except ValueError:
-        raise ValueError(
-            f"--pose-noise must be METRES,DEGREES such as 0.01,2; got {text!r}"
-        ) from None
-    if m < 0 or d < 0:
-        raise ValueError(f"--pose-noise values must be >= 0, got {text!r}")
-    return (m, d)
-
-
-def run_episodes_v1(
-    policy: str,
-    task: str,
-    seeds: list[int],
-    split: str = "test",
-    env_kwargs: dict[str, Any] | None = None,
-    reset_options: dict[str, Any] | None = None,
-) -> list[EpisodeV1]:
-    """Play ``policy`` on ``task``'s ``split`` for one episode per reset seed.
-
-    ``reset_options`` go to every ``reset`` (a replay's recorded start pose).
-    """
-    import gymnasium as gym
-
-    from agents.policies_v1 import load_policy
-    from sonar_env.envs import ENV_ID_V1, register_envs
-
-    register_envs()
-    pol = load_policy(policy, task=task)
-    if hasattr(pol, "policy"):  # an SB3 model: one small forward pass per step
-        import torch
-
-        torch.set_num_threads(1)  # more threads only spin against the env on 2 cores
-    env = gym.make(ENV_ID_V1, task=task, split=split, **(env_kwargs or {}))
-    out = []
-    try:
-        for s in seeds:
-            obs, info = env.reset(seed=int(s), options=reset_options)
-            start, total, actions = True, 0.0, []
-            while True:
-                a, _ = pol.predict(obs, episode_start=np.array([start]), deterministic=True)
-                start = False
-                action = int(np.asarray(a).item())
-                actions.append(action)
-                obs, r, term, trunc, info = env.step(action)
-                total += float(r)
-                if term or trunc:
-                    break
-            out.append(
-                EpisodeV1(
-                    int(s),
-                    int(info["n_poles"]),
-                    int(info["poles_resolved"]),
-                    int(info["shadowed_at_start"]),
-                    int(info["shadowed_resolved"]),
-                    int(info["false_positives"]),
-                    bool(info["exact_map"]),
-                    int(info["moves"]),
-                    float(info["path_length"]),
-                    len(actions),
-                    total,
-                    actions,
-                )
-            )
-    finally:
-        env.close()
-    return out
-
-
-def bootstrap_ci(values: list[float], seed: int = 0) -> list[float]:
-    """95% bootstrap CI of the mean (scipy.stats.bootstrap, BCa; percentile when BCa fails)."""
-    from scipy.stats import bootstrap
-
-    x = np.asarray(values, dtype=float)
-    if len(x) < 2 or np.all(x == x[0]):
-        v = float(x.mean()) if len(x) else float("nan")
-        return [v, v]
-    rng = np.random.default_rng(seed)
-    for method in ("BCa", "percentile"):
-        res = bootstrap(
-            (x,), np.mean, confidence_level=0.95, n_resamples=2000, method=method, rng=rng
-        )
-        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
-        if np.isfinite(lo) and np.isfinite(hi):
-            return [lo, hi]
-    return [float("nan"), float("nan")]
-
-
-def summarise_v1(episodes: list[EpisodeV1], seed: int = 0) -> dict[str, Any]:
-    """The benchmark's metrics over episodes.
-
-    ``f1`` is pole-level, micro-averaged over episodes: TP matched poles, FN unmatched
-    poles, FP unmatched blobs (one-to-one matching). Rates are over poles shadowed from
-    the start pose (``shadowed_resolved_rate``) and over episodes (``exact_map_rate``).
-    """
-    n = len(episodes)
-    tp = sum(e.poles_resolved for e in episodes)
-    fn = sum(e.n_poles - e.poles_resolved for e in episodes)
-    fp = sum(e.false_positives for e in episodes)
-    shadowed = sum(e.shadowed_at_start for e in episodes)
-    exact = [float(e.exact_map) for e in episodes]
-    per_ep_shadow = [
-        e.shadowed_resolved / e.shadowed_at_start for e in episodes if e.shadowed_at_start
-    ]
-    nan = float("nan")
-    return {
-        "episodes": n,
-        "shadowed_resolved_rate": sum(e.shadowed_resolved for e in episodes) / shadowed
-        if shadowed
-        else nan,
-        "shadowed_resolved_ci": bootstrap_ci(per_ep_shadow, seed),
-        "resolved_rate": tp / (tp + fn) if tp + fn else nan,
-        "exact_map_rate": float(np.mean(exact)) if n else nan,
-        "exact_map_ci": bootstrap_ci(exact, seed),
-        "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else nan,
-        "fp_per_episode": fp / n if n else nan,
-        "moves_mean": float(np.mean([e.moves for e in episodes])) if n else nan,
-        "path_length_mean": float(np.mean([e.path_length for e in episodes])) if n else nan,
-        "steps_mean": float(np.mean([e.steps for e in episodes])) if n else nan,
-        "reward_mean": float(np.mean([e.reward for e in episodes])) if n else nan,
-        "shadowed_at_start": shadowed,
-    }
 
 
 def _chunks(seeds: list[int], size: int) -> list[list[int]]:
@@ -370,7 +224,7 @@ def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -
     snap("reset")
     start, t = True, 0
     while True:
-        a, _ = pol.predict(obs, episode_start=np.array([start]))
+        a, _ = pol.predict(obs, episode_start=np.array([start]), deterministic=True)
         start, t = False, t + 1
         action = int(np.asarray(a).item())
         obs, _, term, trunc, info = env.step(action)

@@ -37,7 +37,7 @@ def connect(address: str, num_cpus: int | None = None) -> Any:
 def _episodes_job(
     task: str, policy: str, seeds: list[int], env_kwargs: dict[str, Any]
 ) -> list[Any]:
-    from agents.benchmark import run_episodes_v1
+    from agents.rollouts import run_episodes_v1
     from sonar_env.blas import single_thread_blas
 
     single_thread_blas()

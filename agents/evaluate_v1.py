@@ -1,6 +1,6 @@
 """`sonar-env evaluate --env v1`: one policy on one v1 task and split.
 
-The JSON has the benchmark's keys (:func:`agents.benchmark.summarise_v1`) and the v0
+The JSON has the benchmark's keys (:func:`agents.rollouts.summarise_v1`) and the v0
 evaluation's headline keys, plus ``per_episode``.
 """
 
@@ -11,7 +11,7 @@ import json
 from dataclasses import asdict
 from typing import Any
 
-from agents.benchmark import parse_pose_noise, run_episodes_v1, summarise_v1
+from agents.rollouts import parse_pose_noise, run_episodes_v1, summarise_v1
 from agents.seeding import episode_seeds
 
 

@@ -70,7 +70,7 @@ def search(
     best_plan: list[int] = []
     best = plan_scores([[]], task, episodes, seed)[0]
     for _ in range(length):
-        candidates = [p + [a] for p in frontier for a in moves]
+        candidates = [[*p, a] for p in frontier for a in moves]
         scores = plan_scores(candidates, task, episodes, seed)
         order = sorted(range(len(candidates)), key=lambda i: scores[i], reverse=True)
         frontier = [candidates[i] for i in order[:beam]]

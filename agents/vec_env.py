@@ -28,25 +28,29 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 
-def _info_list(info: dict[str, Any], n: int) -> list[dict[str, Any]]:
-    """A vector env's batched info (arrays with ``_key`` masks) as one dict per sub-env."""
-    out: list[dict[str, Any]] = [{} for _ in range(n)]
+def _info_list(info: dict[str, Any], n: int, rows: list[int] | None = None) -> list[dict[str, Any]]:
+    """A vector env's batched info (arrays with ``_key`` masks) as one dict per sub-env.
+
+    ``rows``: only these sub-envs, in this order (None: all ``n``).
+    """
+    rows = list(range(n)) if rows is None else rows
+    out: list[dict[str, Any]] = [{} for _ in rows]
     for key, value in info.items():
         if key.startswith("_") and key[1:] in info:
             continue
         mask = info.get(f"_{key}")
         if isinstance(value, dict):
-            for i, sub in enumerate(_info_list(value, n)):
+            for j, (i, sub) in enumerate(zip(rows, _info_list(value, n, rows), strict=True)):
                 if mask is None or mask[i]:
-                    out[i][key] = sub
+                    out[j][key] = sub
             continue
         # tolist() turns a numeric array into Python numbers in one call; object arrays
         # (tuples of masks) and other values are taken item by item.
         arr = np.asarray(value) if not isinstance(value, np.ndarray) else value
         items = arr.tolist() if arr.dtype != object else list(arr)
-        for i in range(n):
+        for j, i in enumerate(rows):
             if mask is None or mask[i]:
-                out[i][key] = items[i]
+                out[j][key] = items[i]
     return out
 
 
@@ -112,9 +116,9 @@ class GymnasiumVecEnvAdapter(VecEnv):
             for j in np.flatnonzero(dones).tolist():
                 infos[j]["terminal_observation"] = self._sub_obs(obs, j)
             obs, reset_info = self.venv.reset(options={"reset_mask": dones.astype(bool)})
-            for i, sub in enumerate(_info_list(reset_info, self.num_envs)):
-                if dones[i]:
-                    self.reset_infos[i] = sub
+            rows = np.flatnonzero(dones).tolist()
+            for j, sub in zip(rows, _info_list(reset_info, self.num_envs, rows), strict=True):
+                self.reset_infos[j] = sub
         return obs, np.asarray(reward, dtype=np.float32), dones, infos
 
     def close(self) -> None:

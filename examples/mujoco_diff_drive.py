@@ -201,7 +201,7 @@ def compare(policy_name: str, task: str, split: str, episodes: int, seed: int) -
     """The policy in SonarMapping-v1 and in SonarMappingMujoco-v1 on the same layouts."""
     import gymnasium as gym
 
-    from agents.benchmark import EpisodeV1, summarise_v1
+    from agents.rollouts import EpisodeV1, summarise_v1
     from agents.seeding import episode_seeds
 
     single_thread_blas()

@@ -12,8 +12,9 @@ import pytest
 import agents
 import sonar_env  # noqa: F401
 from agents.baselines_v1 import HeuristicV1, NextBestViewV1, OpenLoopV1, nearest_pivot, orbit_action
-from agents.benchmark import EpisodeV1, bootstrap_ci, leaderboard, parse_pose_noise, summarise_v1
+from agents.benchmark import leaderboard
 from agents.egomap import CELL_X, CELL_Y, EgoMap, behind_mask, footprints, occupied_level
+from agents.rollouts import EpisodeV1, bootstrap_ci, parse_pose_noise, summarise_v1
 from sonar_env.envs.active_mapping import EGO_CELLS
 from sonar_env.robot import ActionV1
 

@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents.baselines import HeuristicPolicy
+import sonar_env
+from agents.policies_v1 import load_policy
 from sonar_env.backends import ReplayBackend, ReplayMismatch
 from sonar_env.backends.replay import replay_env_kwargs
 from sonar_env.backends.simulated import SimulatedBackend
 from sonar_env.board import BoardBackend
 from sonar_env.board.emulator import BoardEmulator, EmulatedBoard
-from sonar_env.envs.sonar_mapping import SonarMappingEnv
 from sonar_env.geometry import Pose
 from sonar_env.motion import PositionedBackend, SimulatedMotion
 from sonar_env.record_cli import make_env
@@ -31,12 +32,13 @@ def _writer(path, meta=None):
 
 
 def _episode(env, seed, options):
-    policy = HeuristicPolicy()
+    policy = load_policy("heuristic", task="cluster")
     obs, _ = env.reset(seed=seed, options=options)
-    policy.reset(env, np.random.default_rng(seed))
-    seen, done = [obs], False
+    seen, done, first = [obs], False, True
     while not done:
-        obs, _, terminated, truncated, _ = env.step(policy(obs))
+        action, _ = policy.predict(obs, episode_start=np.array([first]), deterministic=True)
+        first = False
+        obs, _, terminated, truncated, _ = env.step(int(np.asarray(action).item()))
         seen.append(obs)
         done = terminated or truncated
     return seen
@@ -82,7 +84,8 @@ def test_emulator_recording_replays_bit_for_bit(tmp_path):
         backend.writer.close()
     kwargs, reset_options = replay_env_kwargs(path)
     assert reset_options == options and kwargs["reward"] == "infogain"
-    _assert_same(_episode(SonarMappingEnv(**kwargs), 11, reset_options), live)
+    replayed = gym.make(sonar_env.ENV_ID_V1, task="cluster", **kwargs)
+    _assert_same(_episode(replayed, 11, reset_options), live)
     rec = kwargs["backend"].recording
     assert rec[0].meta["emulator"] is True and rec[0].temperature_c == 20.0
 
