@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--v1-episodes",
         type=int,
-        default=4,
+        default=10,
         help="v1: test episodes per task and policy, kept small so the demo runs in under "
         "2 minutes on 2 cores (default: %(default)s)",
     )

@@ -127,6 +127,43 @@ def bootstrap_ci(values: list[float], seed: int = 0) -> list[float]:
     return [float("nan"), float("nan")]
 
 
+def ratio_ci(num: list[float], den: list[float], seed: int = 0) -> list[float]:
+    """95% bootstrap CI of sum(num) / sum(den) over episodes (resampled in pairs).
+
+    The pooled rate the benchmark reports (shadowed poles resolved over shadowed poles);
+    a CI of the per-episode ratios' mean would not bracket it.
+    """
+    from scipy.stats import bootstrap
+
+    n, d = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+    if len(n) < 2 or d.sum() == 0:
+        v = float(n.sum() / d.sum()) if d.sum() else float("nan")
+        return [v, v]
+    if np.all(n * d.sum() == d * n.sum()):  # every episode at the pooled rate: no spread
+        v = float(n.sum() / d.sum())
+        return [v, v]
+
+    def pooled(a: np.ndarray, b: np.ndarray, axis: int = -1) -> np.ndarray:
+        return np.asarray(a.sum(axis=axis) / np.maximum(b.sum(axis=axis), 1e-12))
+
+    rng = np.random.default_rng(seed)
+    for method in ("BCa", "percentile"):
+        res = bootstrap(
+            (n, d),
+            pooled,
+            paired=True,
+            vectorized=True,
+            confidence_level=0.95,
+            n_resamples=2000,
+            method=method,
+            rng=rng,
+        )
+        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+        if np.isfinite(lo) and np.isfinite(hi):
+            return [lo, hi]
+    return [float("nan"), float("nan")]
+
+
 def summarise_v1(episodes: list[EpisodeV1], seed: int = 0) -> dict[str, Any]:
     """The benchmark's metrics over episodes.
 
@@ -140,16 +177,15 @@ def summarise_v1(episodes: list[EpisodeV1], seed: int = 0) -> dict[str, Any]:
     fp = sum(e.false_positives for e in episodes)
     shadowed = sum(e.shadowed_at_start for e in episodes)
     exact = [float(e.exact_map) for e in episodes]
-    per_ep_shadow = [
-        e.shadowed_resolved / e.shadowed_at_start for e in episodes if e.shadowed_at_start
-    ]
     nan = float("nan")
     return {
         "episodes": n,
         "shadowed_resolved_rate": sum(e.shadowed_resolved for e in episodes) / shadowed
         if shadowed
         else nan,
-        "shadowed_resolved_ci": bootstrap_ci(per_ep_shadow, seed),
+        "shadowed_resolved_ci": ratio_ci(
+            [e.shadowed_resolved for e in episodes], [e.shadowed_at_start for e in episodes], seed
+        ),
         "resolved_rate": tp / (tp + fn) if tp + fn else nan,
         "exact_map_rate": float(np.mean(exact)) if n else nan,
         "exact_map_ci": bootstrap_ci(exact, seed),

@@ -265,6 +265,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--iterations", type=int, default=10, help="rllib-ppo: training iterations (default: 10)"
     )
     parser.add_argument(
+        "--init",
+        type=Path,
+        default=None,
+        help="v1: fine-tune this saved model instead of cloning a teacher (default: none)",
+    )
+    parser.add_argument(
         "--timesteps", type=int, help="total environment steps (default: the config's)"
     )
     parser.add_argument("--n-envs", type=int, help="parallel envs (default: the config's)")
@@ -321,6 +327,7 @@ def run(args: argparse.Namespace) -> int:
             args.seed,
             args.workers,
             not args.no_progress,
+            args.init,
         )
         print(f"saved {path}")
         return 0

@@ -179,3 +179,15 @@ def test_episode_strip_is_a_png(tmp_path) -> None:
 
     plot_strip("cluster", "heuristic", 5, tmp_path / "strip.png")
     assert (tmp_path / "strip.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_shadowed_ci_brackets_the_pooled_rate() -> None:
+    from agents.rollouts import ratio_ci
+
+    rng = np.random.default_rng(1)
+    den = rng.integers(1, 6, 200).tolist()
+    num = [int(rng.integers(0, d + 1)) for d in den]
+    lo, hi = ratio_ci(num, den)
+    pooled = sum(num) / sum(den)
+    assert lo < pooled < hi and hi - lo < 0.15
+    assert ratio_ci([1, 2], [2, 4]) == [0.5, 0.5]
