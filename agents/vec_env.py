@@ -27,6 +27,8 @@ from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
+from sonar_env.envs import ENV_ID_V1
+
 
 def _info_list(info: dict[str, Any], n: int, rows: list[int] | None = None) -> list[dict[str, Any]]:
     """A vector env's batched info (arrays with ``_key`` masks) as one dict per sub-env.
@@ -69,12 +71,13 @@ class GymnasiumVecEnvAdapter(VecEnv):
 
     def __init__(self, venv: VectorEnv) -> None:
         mode = venv.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
-        if mode != AutoresetMode.NEXT_STEP:
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(
-                f"the adapter needs a vector env that autoresets NEXT_STEP, got {mode}: "
-                "make it with vectorization_mode='vector_entry_point'"
+                f"the adapter needs a vector env that autoresets NEXT_STEP or SAME_STEP, got "
+                f"{mode}: make it with vectorization_mode='vector_entry_point'"
             )
         self.venv = venv
+        self._same_step = mode == AutoresetMode.SAME_STEP
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self._actions: NDArray[Any] | None = None
         self._keys = (
@@ -108,11 +111,22 @@ class GymnasiumVecEnvAdapter(VecEnv):
         obs, reward, terminated, truncated, info = self.venv.step(self._actions)
         self._actions = None
         dones = np.logical_or(terminated, truncated)
-        infos = _info_list(info, self.num_envs)
+        final_keys = ("final_obs", "_final_obs", "final_info", "_final_info")
+        infos = _info_list({k: v for k, v in info.items() if k not in final_keys}, self.num_envs)
         time_limit = (truncated & ~terminated).tolist()
         for i in range(self.num_envs):
             infos[i]["TimeLimit.truncated"] = time_limit[i]
-        if dones.any():
+        if dones.any() and self._same_step:
+            # The env reset them inside its step: the info rows are the new episodes' reset
+            # infos, the ended episodes' last observation and info are in final_obs/info.
+            rows = np.flatnonzero(dones).tolist()
+            final = _info_list(info["final_info"], self.num_envs, rows)
+            for j, sub in zip(rows, final, strict=True):
+                self.reset_infos[j] = infos[j]
+                sub["TimeLimit.truncated"] = time_limit[j]
+                sub["terminal_observation"] = self._sub_obs(info["final_obs"], j)
+                infos[j] = sub
+        elif dones.any():
             for j in np.flatnonzero(dones).tolist():
                 infos[j]["terminal_observation"] = self._sub_obs(obs, j)
             obs, reset_info = self.venv.reset(options={"reset_mask": dones.astype(bool)})
@@ -222,6 +236,10 @@ def make_vec_env(
     kwargs = dict(env_kwargs)
     if workers != 1:
         kwargs["workers"] = workers
+    if env_id == ENV_ID_V1:
+        # v1's batched env resets ended episodes inside the step, as SB3 wants: one
+        # batched step per SB3 step instead of a step and a masked reset.
+        kwargs.setdefault("autoreset_mode", AutoresetMode.SAME_STEP)
     venv = gym.make_vec(
         env_id, num_envs=int(n_envs), vectorization_mode="vector_entry_point", **kwargs
     )

@@ -17,10 +17,13 @@ def _same_obs(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
 
 
-@pytest.mark.parametrize("env_id", [V1, "sonar_env/SonarMapping-v0"])
-def test_adapter_matches_dummy_vec_env(env_id: str) -> None:
+@pytest.mark.parametrize(
+    ("env_id", "workers"), [(V1, 1), (V1, 2), ("sonar_env/SonarMapping-v0", 1)]
+)
+def test_adapter_matches_dummy_vec_env(env_id: str, workers: int) -> None:
+    # v1 resets ended episodes inside the step (SAME_STEP), sharded too; v0 by a masked reset.
     n, kw = 3, ({"task": "cluster", "max_steps": 6} if env_id == V1 else {"max_steps": 6})
-    adapter = make_vec_env(env_id, n, seed=11, **kw)
+    adapter = make_vec_env(env_id, n, seed=11, workers=workers, **kw)
     dummy = DummyVecEnv([lambda: gym.make(env_id, **kw) for _ in range(n)])
     dummy.seed(11)
     assert isinstance(adapter, VecEnv)
@@ -50,7 +53,7 @@ def test_adapter_matches_dummy_vec_env(env_id: str) -> None:
     dummy.close()
 
 
-def test_adapter_reseeds_and_rejects_same_step_autoreset() -> None:
+def test_adapter_reseeds_and_rejects_a_vector_env_without_autoreset() -> None:
     adapter = make_vec_env(V1, 2, seed=5, task="cluster")
     first = adapter.reset()
     adapter.seed(5)
@@ -59,11 +62,11 @@ def test_adapter_reseeds_and_rejects_same_step_autoreset() -> None:
     assert adapter.get_attr("render_mode") == [None, None]
     adapter.close()
 
-    same_step = gym.vector.SyncVectorEnv(
-        [lambda: gym.make("CartPole-v1")], autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
+    no_reset = gym.vector.SyncVectorEnv(
+        [lambda: gym.make("CartPole-v1")], autoreset_mode=gym.vector.AutoresetMode.DISABLED
     )
-    with pytest.raises(ValueError, match="NEXT_STEP"):
-        GymnasiumVecEnvAdapter(same_step)
+    with pytest.raises(ValueError, match="NEXT_STEP or SAME_STEP"):
+        GymnasiumVecEnvAdapter(no_reset)
     with pytest.raises(ValueError, match="n_envs"):
         make_vec_env(V1, 0)
 

@@ -64,8 +64,11 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
 
     ``batch_space`` of the single env's. Terminated on STOP, truncated at the task's
     ``max_steps`` (or ``max_episode_steps``, whichever is shorter). Autoreset is
-    ``NEXT_STEP``: the step after an episode ends resets that sub-env, returns its first
-    observation with reward 0, and ignores its action.
+    ``NEXT_STEP`` by default: the step after an episode ends resets that sub-env, returns
+    its first observation with reward 0, and ignores its action.
+    ``autoreset_mode=AutoresetMode.SAME_STEP`` resets it inside the step that ended it, the
+    last observation and info going to ``info["final_obs"]`` and ``info["final_info"]``:
+    what SB3's auto-reset wants, in one batched step per SB3 step.
 
     ## Arguments
 
@@ -89,9 +92,22 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
     }
 
     def __init__(
-        self, num_envs: int, *, max_episode_steps: int | None = None, **kwargs: Any
+        self,
+        num_envs: int,
+        *,
+        max_episode_steps: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **kwargs: Any,
     ) -> None:
         check_batch_arguments("BatchedActiveMappingEnv", num_envs, max_episode_steps, kwargs)
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        mode = AutoresetMode(autoreset_mode)
+        if mode not in modes:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in modes]}, got {mode}"
+            )
+        self.autoreset_mode = mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         kwargs.pop("render_mode", None)
         self.num_envs = int(num_envs)
         self.envs = [ActiveMappingEnv(**kwargs) for _ in range(self.num_envs)]
@@ -230,7 +246,37 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         truncated = stepped & ~stop & (self._elapsed >= self._limit)
         terminated = stop.copy()
         self._autoreset = terminated | truncated
+        if self.autoreset_mode is AutoresetMode.SAME_STEP and self._autoreset.any():
+            return self._reset_ended(reward, terminated, truncated)
         return self._observation(), reward, terminated, truncated, self._info()
+
+    def _reset_ended(
+        self,
+        reward: NDArray[np.float64],
+        terminated: NDArray[np.bool_],
+        truncated: NDArray[np.bool_],
+    ) -> VectorStep:
+        """SAME_STEP: the ended sub-envs start anew inside this step (Gymnasium's layout).
+
+        Their last observation and info go to ``info["final_obs"]`` and
+        ``info["final_info"]`` (dicts of batched arrays, ``_final_obs``/``_final_info``
+        masking the ended rows); the returned observation and info of those rows are the
+        new episode's first. Each new episode continues its sub-env's generator, as the
+        NEXT_STEP reset does.
+        """
+        ended = np.flatnonzero(self._autoreset)
+        mask = self._autoreset.copy()
+        final_obs, final_info = self._observation(), self._info()
+        for i in ended.tolist():
+            self._begin(i, {})
+        self._acquire_and_fuse(ended)
+        self._score()
+        self._potential[ended] = self._values(initial=True)[ended]
+        self._autoreset[:] = False
+        info = self._info()
+        info["final_obs"], info["_final_obs"] = final_obs, mask
+        info["final_info"], info["_final_info"] = final_info, mask.copy()
+        return self._observation(), reward, terminated, truncated, info
 
     def close_extras(self, **kwargs: Any) -> None:
         """Close the sub-envs."""

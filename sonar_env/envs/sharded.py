@@ -146,6 +146,7 @@ class ShardedVectorEnv(VectorEnv):
         self._broken: str | None = None
         # Shard w holds sub-envs bounds[w]:bounds[w + 1], as even as the split allows.
         self._bounds = [round(w * self.num_envs / workers) for w in range(workers + 1)]
+        self._sizes = [hi - lo for lo, hi in itertools.pairwise(self._bounds)]
         ctx = mp.get_context(context)
         self._conns: list[Connection] = []
         self._processes: list[Any] = []
@@ -168,6 +169,8 @@ class ShardedVectorEnv(VectorEnv):
             self.close_extras()
             self.closed = True
             raise
+        # The shards' autoreset mode (v1's batched env also runs SAME_STEP).
+        self.metadata = {**type(self).metadata, **getattr(self._local, "metadata", {})}
         self.single_observation_space = self._local.single_observation_space
         self.single_action_space = self._local.single_action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -184,7 +187,9 @@ class ShardedVectorEnv(VectorEnv):
             for lo, hi in itertools.pairwise(self._bounds)
         ]
         results = self._run("reset", requests)
-        return _concat([r[0] for r in results]), _concat([r[1] for r in results])
+        return _concat([r[0] for r in results], self._sizes), _concat(
+            [r[1] for r in results], self._sizes
+        )
 
     def step(self, actions: NDArray[Any]) -> VectorStep:
         """Step every shard at once and concatenate the results in sub-env order."""
@@ -200,11 +205,11 @@ class ShardedVectorEnv(VectorEnv):
             raise
         obs, reward, terminated, truncated, info = zip(*results, strict=True)
         return (
-            _concat(list(obs)),
+            _concat(list(obs), self._sizes),
             np.concatenate(reward),
             np.concatenate(terminated),
             np.concatenate(truncated),
-            _concat(list(info)),
+            _concat(list(info), self._sizes),
         )
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -275,6 +280,24 @@ class ShardedVectorEnv(VectorEnv):
         return [payload for _, payload in answers]
 
 
-def _concat(parts: list[dict[str, Any]]) -> dict[str, Any]:
-    """Concatenate the shards' dicts of per-sub-env arrays along the sub-env axis."""
-    return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+def _concat(parts: list[dict[str, Any]], sizes: list[int]) -> dict[str, Any]:
+    """Concatenate the shards' dicts of per-sub-env arrays along the sub-env axis.
+
+    A key that only some shards returned (a SAME_STEP ``final_obs``, nested dicts
+    included) is filled with zeros for the others, whose ``_key`` mask is then False.
+    """
+    keys = list(dict.fromkeys(k for p in parts for k in p))
+    out: dict[str, Any] = {}
+    for key in keys:
+        template = next(p[key] for p in parts if key in p)
+        if isinstance(template, dict):
+            out[key] = _concat([p.get(key, {}) for p in parts], sizes)
+            continue
+        template = np.asarray(template)
+        out[key] = np.concatenate(
+            [
+                p[key] if key in p else np.zeros((n, *template.shape[1:]), dtype=template.dtype)
+                for p, n in zip(parts, sizes, strict=True)
+            ]
+        )
+    return out
