@@ -1,12 +1,10 @@
-"""Ray: a small distributed benchmark equals the local one; two RLlib PPO iterations run."""
+"""Ray: a small distributed benchmark equals the local one (CI); two RLlib PPO iterations (slow)."""
 
 from __future__ import annotations
 
 import pytest
 
 ray = pytest.importorskip("ray", reason='Ray is optional: pip install -e ".[ray]"')
-
-pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
@@ -26,6 +24,7 @@ def test_distributed_benchmark_equals_local(local_ray) -> None:
     assert remote["per_episode"] == local["per_episode"]
 
 
+@pytest.mark.slow
 def test_rllib_two_iterations(local_ray, tmp_path) -> None:
     pytest.importorskip("ray.rllib")
     from agents.distributed import train_rllib
