@@ -215,6 +215,8 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
     def step(self, actions: NDArray[Any]) -> VectorStep:
         """Step every sub-env; those whose episode ended last step are reset instead."""
         actions = self.check_actions(actions, self.num_envs)
+        if self.autoreset_mode is AutoresetMode.SAME_STEP:
+            return self._step_same(actions)
         n = self.num_envs
         resetting = self._autoreset.copy()
         stop = (actions == ActionV1.STOP) & ~resetting
@@ -250,6 +252,62 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
             return self._reset_ended(reward, terminated, truncated)
         return self._observation(), reward, terminated, truncated, self._info()
 
+    def _step_same(self, actions: NDArray[np.int64]) -> VectorStep:
+        """A SAME_STEP step: sub-envs that STOP start their next episode within it.
+
+        A STOP acquires nothing, so the new episode's first acquisition joins the batch of
+        this step's others: one batched acquisition, solve and fusion per step. Only an
+        episode cut by the step limit (it acquired in this step) is reset after it.
+        """
+        n = self.num_envs
+        stop = actions == ActionV1.STOP
+        stops = np.flatnonzero(stop)
+        reward = np.zeros(n)
+        if stops.size:
+            # Their last state is the one already scored: the map did not change since.
+            reward[stops] = (self._values() - self._potential)[stops]
+            stop_obs, stop_info = self._observation(stops), self._info()
+            for i in stops.tolist():
+                self._begin(i, {})
+        cost = np.zeros(n)
+        blocked = np.zeros(n, dtype=bool)
+        for i in np.flatnonzero(~stop).tolist():
+            env = self.envs[i]
+            before = env.pose
+            env._move(int(actions[i]))
+            blocked[i] = env._blocked
+            cost[i] = motion_cost(before, env.pose)
+        self._acquire_and_fuse(np.arange(n))
+        self._score()
+        go = ~stop
+        value = self._values()
+        paid = self.rewards.step + self.rewards.motion * cost + self.rewards.blocked * blocked
+        reward[go] = (value - self._potential - paid)[go]
+        self._potential[go] = value[go]
+        if stops.size:
+            self._potential[stops] = self._values(initial=True)[stops]
+        self._elapsed[go] += 1
+        truncated = go & (self._elapsed >= self._limit)
+        terminated = stop.copy()
+        if not (stops.size or truncated.any()):
+            return self._observation(), reward, terminated, truncated, self._info()
+        self._autoreset = truncated.copy()
+        if truncated.any():
+            obs, _, _, _, info = self._reset_ended(reward, terminated, truncated)
+            final_obs, final_info = info["final_obs"], info["final_info"]
+        else:
+            obs, info = self._observation(), self._info()
+            final_obs = {k: np.zeros_like(v) for k, v in obs.items()}
+            final_info = {k: np.copy(v) for k, v in info.items()}
+        if stops.size:
+            for key, value_ in stop_obs.items():
+                final_obs[key][stops] = value_
+            for key in final_info:
+                final_info[key][stops] = stop_info[key][stops]
+        info["final_obs"], info["_final_obs"] = final_obs, terminated | truncated
+        info["final_info"], info["_final_info"] = final_info, terminated | truncated
+        return obs, reward, terminated, truncated, info
+
     def _reset_ended(
         self,
         reward: NDArray[np.float64],
@@ -276,7 +334,11 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         info = self._info()
         info["final_obs"], info["_final_obs"] = final_obs, mask
         info["final_info"], info["_final_info"] = final_info, mask.copy()
-        return self._observation(), reward, terminated, truncated, info
+        # Only the ended rows changed: their first observation replaces their last.
+        obs = {k: v.copy() for k, v in final_obs.items()}
+        for key, value in self._observation(ended).items():
+            obs[key][ended] = value
+        return obs, reward, terminated, truncated, info
 
     def close_extras(self, **kwargs: Any) -> None:
         """Close the sub-envs."""
@@ -364,14 +426,16 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         return value.astype(np.float64)
 
     # ------------------------------------------------------------------ observation, info
-    def _observation(self) -> dict[str, NDArray[Any]]:
-        n = self.num_envs
+    def _observation(self, rows: NDArray[np.int64] | None = None) -> dict[str, NDArray[Any]]:
+        """The batched observation, of every sub-env or of ``rows`` only."""
+        envs = self.envs if rows is None else [self.envs[i] for i in rows.tolist()]
+        log_odds = self.log_odds if rows is None else self.log_odds[rows]
+        views = self.views if rows is None else self.views[rows]
+        n = len(envs)
         occupancy = np.empty((n, 1, EGO_CELLS, EGO_CELLS), np.uint8)
         observed = np.empty((n, 1, EGO_CELLS, EGO_CELLS), np.uint8)
-        poses = np.array([[e.pose.x, e.pose.y, e.pose.heading] for e in self.envs])
-        egocentric_batch(
-            self.log_odds, self.views, poses, self.envs[0]._ego_grid, occupancy, observed
-        )
+        poses = np.array([[e.pose.x, e.pose.y, e.pose.heading] for e in envs]).reshape(n, 3)
+        egocentric_batch(log_odds, views, poses, self.envs[0]._ego_grid, occupancy, observed)
         x0, y0 = self.world.origin
         w, h = self.world.width, self.world.height
         pose = np.stack(
