@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.baselines import BASELINES, Policy
+from agents.rollouts import report
 from agents.seeding import episode_seeds
 from sonar_env.blas import single_thread_blas
 from sonar_env.envs import ENV_ID, register_envs
@@ -217,20 +217,5 @@ def run(args: argparse.Namespace) -> int:
     elif args.backend != "sim":
         raise ValueError(f"--backend must be 'sim' or 'replay:RUN.h5', got {args.backend!r}")
     out = evaluate(args.policy, args.episodes, args.seed, env_kwargs, reset_options=reset_options)
-    keys = [
-        "episodes",
-        "shadowed_resolved_rate",
-        "exact_map_rate",
-        "f1",
-        "fp_per_episode",
-        "moves_mean",
-    ]
-    print(
-        "  ".join(
-            f"{k}={out[k]:.3f}" if isinstance(out[k], float) else f"{k}={out[k]}" for k in keys
-        )
-    )
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2))
+    report(out, args.json)
     return 0

@@ -7,11 +7,10 @@ evaluation's headline keys, plus ``per_episode``.
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import asdict
 from typing import Any
 
-from agents.rollouts import parse_pose_noise, run_episodes_v1, summarise_v1
+from agents.rollouts import parse_pose_noise, report, run_episodes_v1, summarise_v1
 from agents.seeding import episode_seeds
 
 
@@ -101,20 +100,5 @@ def run_v1(args: argparse.Namespace) -> int:
     out = evaluate_v1(
         args.policy, args.task, args.split, args.episodes, args.seed, kwargs, reset_options
     )
-    keys = [
-        "episodes",
-        "shadowed_resolved_rate",
-        "exact_map_rate",
-        "f1",
-        "fp_per_episode",
-        "moves_mean",
-    ]
-    print(
-        "  ".join(
-            f"{k}={out[k]:.3f}" if isinstance(out[k], float) else f"{k}={out[k]}" for k in keys
-        )
-    )
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2))
+    report(out, args.json)
     return 0

@@ -6,7 +6,9 @@ Shared by `sonar-env benchmark`, `sonar-env evaluate --env v1` and the Ray worke
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -197,3 +199,26 @@ def summarise_v1(episodes: list[EpisodeV1], seed: int = 0) -> dict[str, Any]:
         "reward_mean": float(np.mean([e.reward for e in episodes])) if n else nan,
         "shadowed_at_start": shadowed,
     }
+
+
+#: The summary keys `sonar-env evaluate` prints, v0 and v1 alike.
+PRINTED = (
+    "episodes",
+    "shadowed_resolved_rate",
+    "exact_map_rate",
+    "f1",
+    "fp_per_episode",
+    "moves_mean",
+)
+
+
+def report(out: dict[str, Any], json_path: Path | None) -> None:
+    """Print an evaluation's summary on one line and write its JSON, if asked."""
+    print(
+        "  ".join(
+            f"{k}={out[k]:.3f}" if isinstance(out[k], float) else f"{k}={out[k]}" for k in PRINTED
+        )
+    )
+    if json_path:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(out, indent=2))
