@@ -211,11 +211,16 @@ def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -
     obs, info = env.reset(seed=seed)
     u: Any = env.unwrapped
     shots: list[tuple[str, Any]] = []
+    # A cluster task's world is mostly empty floor: show the poles and the start, 1 m wide.
+    pts = np.vstack([u.scene.centers, [[u.pose.x, u.pose.y]]])
+    cx, cy = pts.mean(axis=0)
+    half = max(0.5, float(np.abs(pts - [cx, cy]).max()) + 0.25)
+    view = (cx - half, cy - half, cx + half, cy + half)
 
     def snap(title: str) -> None:
         fig = plt.figure(figsize=(3.2, 3.2))
         ax = fig.add_subplot()
-        draw_axes(ax, u, title)
+        draw_axes(ax, u, title, view=view)
         fig.canvas.draw()
         canvas: Any = fig.canvas  # Agg: has buffer_rgba
         shots.append((title, np.asarray(canvas.buffer_rgba())[..., :3].copy()))

@@ -28,8 +28,21 @@ class RenderedActiveEnv(Protocol):
     _last_reward: float
 
 
-def draw_axes(ax: Any, env: RenderedActiveEnv, title: str | None = None) -> None:
-    """Draw the env's state on matplotlib axes: map, truth, bar, field of view, scale, legend."""
+def draw_axes(
+    ax: Any,
+    env: RenderedActiveEnv,
+    title: str | None = None,
+    view: tuple[float, float, float, float] | None = None,
+) -> None:
+    """Draw the env's state on matplotlib axes: map, truth, bar, field of view, scale, legend.
+
+    Args:
+        ax: The axes.
+        env: The env (its map, scene, poses, field of view).
+        title: The axes' title; by default the step, the last reward and the pose.
+        view: (x0, y0, x1, y1) of the world to show; by default the floor the bar may
+            stand on.
+    """
     from matplotlib.lines import Line2D
     from matplotlib.patches import Circle, Polygon
 
@@ -67,12 +80,12 @@ def draw_axes(ax: Any, env: RenderedActiveEnv, title: str | None = None) -> None
     t = env.true_pose
     if (t.x, t.y) != (p.x, p.y):
         ax.plot([t.x], [t.y], "x", color="tab:purple", ms=6)
+    # The floor the bar may stand on (a room is smaller than its world grid), with a margin.
+    x0b, y0b, x1b, y1b = view if view is not None else env.bounds
     # A one-metre scale bar in the lower left.
-    sx, sy = max(x0, env.bounds[0] - 0.1) + 0.1, max(y0, env.bounds[1] - 0.1) + 0.08
+    sx, sy = max(x0, x0b - 0.1) + 0.1, max(y0, y0b - 0.1) + 0.08
     ax.plot([sx, sx + 1.0], [sy, sy], color="k", lw=3)
     ax.text(sx + 0.5, sy + 0.04, "1 m", ha="center", fontsize=8)
-    # The floor the bar may stand on (a room is smaller than its world grid), with a margin.
-    x0b, y0b, x1b, y1b = env.bounds
     ax.set_xlim(max(extent[0], x0b - 0.1), min(extent[1], x1b + 0.1))
     ax.set_ylim(max(extent[2], y0b - 0.1), min(extent[3], y1b + 0.1))
     ax.set_aspect("equal")
