@@ -257,9 +257,9 @@ class LayoutGenerator:
                 bx = x0 + 0.1 + rng.random() * (x1 - x0 - 0.2 - sx)
                 by = y0 + 0.1 + rng.random() * (y1 - y0 - 0.2 - sy)
                 box = (bx, by, bx + sx, by + sy)
-                if _rect_distance(box, start.x, start.y) < CLEARANCE + 0.1:
+                if rect_distance(box, start.x, start.y) < CLEARANCE + 0.1:
                     continue
-                if any(_rect_distance(box, px, py) < 0.12 for px, py, _ in poles):
+                if any(rect_distance(box, px, py) < 0.12 for px, py, _ in poles):
                     continue
                 if any(_rects_overlap(box, other, 0.3) for other in boxes):
                     continue
@@ -270,8 +270,8 @@ class LayoutGenerator:
         return boxes
 
 
-def _rect_distance(rect: Rect, x: float, y: float) -> float:
-    """Distance from (x, y) to the rectangle (0 inside)."""
+def rect_distance(rect: Rect, x: float, y: float) -> float:
+    """Distance from the point (x, y) to an axis-aligned rectangle, metres (0 inside it)."""
     x0, y0, x1, y1 = rect
     dx = max(x0 - x, 0.0, x - x1)
     dy = max(y0 - y, 0.0, y - y1)
@@ -282,8 +282,3 @@ def _rects_overlap(a: Rect, b: Rect, gap: float) -> bool:
     return not (
         a[2] + gap <= b[0] or b[2] + gap <= a[0] or a[3] + gap <= b[1] or b[3] + gap <= a[1]
     )
-
-
-def rect_distance(rect: Rect, x: float, y: float) -> float:
-    """Distance from the point (x, y) to an axis-aligned rectangle, metres (0 inside it)."""
-    return _rect_distance(rect, x, y)

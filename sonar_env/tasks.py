@@ -57,7 +57,7 @@ class Randomization:
             lo, hi = getattr(self, name)
             if not lo <= hi:
                 raise ValueError(f"Randomization.{name} must be (low, high), got {(lo, hi)}")
-        if not 0.0 <= self.humidity_pct[0] and self.humidity_pct[1] <= 100.0:
+        if not (0.0 <= self.humidity_pct[0] and self.humidity_pct[1] <= 100.0):
             raise ValueError(
                 f"Randomization.humidity_pct must lie in [0, 100], got {self.humidity_pct}"
             )

@@ -304,9 +304,9 @@ def test_randomisation_off_keeps_the_nominal_rig() -> None:
 @pytest.mark.parametrize(
     ("scene", "what"),
     [
-        (Scene([(5.0, 5.0)]), "off the"),
-        (Scene([(1.0, 1.0), (1.0, 1.0)]), "overlap"),
-        (Scene([(1.0, 1.0), (1.01, 1.0)]), "overlap"),
+        (Scene([(5.0, 5.0)]), "not inside the arena"),
+        (Scene([(1.0, 1.0), (1.0, 1.0)]), "at the same spot"),
+        (Scene([(1.0, 1.0), (1.01, 1.0)]), "overlapping"),
     ],
 )
 def test_scenes_that_cannot_stand_are_refused(scene: Scene, what: str) -> None:
@@ -378,3 +378,11 @@ def test_render_rgb_array() -> None:
     env.step(ActionV1.TURN_LEFT)
     frame = env.render()
     assert isinstance(frame, np.ndarray) and frame.dtype == np.uint8 and frame.ndim == 3
+
+
+@pytest.mark.parametrize("humidity", [(-5.0, 50.0), (20.0, 120.0), (60.0, 40.0)])
+def test_randomisation_refuses_impossible_humidity(humidity: tuple[float, float]) -> None:
+    from sonar_env.tasks import Randomization
+
+    with pytest.raises(ValueError, match="humidity_pct"):
+        Randomization(humidity_pct=humidity)

@@ -243,7 +243,9 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
             self.rewards.step + self.rewards.motion * cost + self.rewards.blocked * blocked,
         )
         reward[resetting] = 0.0
-        self._potential = np.where(resetting, self._values(initial=True), value)
+        self._potential = value
+        if resetting.any():  # a new episode's unresolved poles are not charged yet
+            self._potential = np.where(resetting, self._values(initial=True), value)
         self._elapsed += stepped
         truncated = stepped & ~stop & (self._elapsed >= self._limit)
         terminated = stop.copy()

@@ -24,6 +24,7 @@ from sonar_env.layouts import Layout, LayoutGenerator, Rect, rect_distance
 from sonar_env.mapping import FusionConfig, OccupancyMap, WorldGrid
 from sonar_env.matching import MatchScore, blobs, infogain_counts, match, wall_segments
 from sonar_env.robot import ActionV1, motion_cost, target_v1
+from sonar_env.scenarios import check_scene
 from sonar_env.scene import Scene
 from sonar_env.sensing import default_sensing_matrix, simulated_background
 from sonar_env.sensor import Reading, SonarSensor
@@ -255,7 +256,6 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         if reward not in ("shadow", "infogain"):
             raise ValueError(f"reward must be 'shadow' or 'infogain', got {reward!r}")
         self.config = config if config is not None else get_task(task, split)
-        self.task = self.config
         if max_steps is not None and (int(max_steps) != max_steps or max_steps < 1):
             raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
         self.max_steps = int(max_steps) if max_steps is not None else self.config.max_steps
@@ -474,7 +474,8 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
                 raise ValueError(
                     f"options['scene'] must be a sonar_env.Scene, got {type(scene).__name__}"
                 )
-            self._check_scene(scene)
+            x0, y0 = self.world.origin
+            check_scene(scene, (x0, y0, self.world.width, self.world.height))
             start = pose or Pose(
                 self.world.origin[0] + 0.3, self.world.origin[1] + self.world.height / 2, 0.0
             )
@@ -504,23 +505,6 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
     def _world_rect(self) -> Rect:
         x0, y0 = self.world.origin
         return (x0, y0, x0 + self.world.width, y0 + self.world.height)
-
-    def _check_scene(self, scene: Scene) -> None:
-        x0, y0, x1, y1 = self._world_rect()
-        for i, c in enumerate(scene.cylinders):
-            if not (
-                x0 + c.radius <= c.x <= x1 - c.radius and y0 + c.radius <= c.y <= y1 - c.radius
-            ):
-                raise ValueError(
-                    f"pole {i} at ({c.x:.3f}, {c.y:.3f}) lies off the {self.world.width} x "
-                    f"{self.world.height} m floor (origin {self.world.origin}): move it inside"
-                )
-            for j, o in enumerate(scene.cylinders[:i]):
-                if math.hypot(c.x - o.x, c.y - o.y) < c.radius + o.radius:
-                    raise ValueError(
-                        f"poles {j} and {i} overlap (centres {math.hypot(c.x - o.x, c.y - o.y):.3f} m "
-                        "apart): remove the duplicate or move them apart"
-                    )
 
     def _episode_physics(self) -> None:
         """Draw this episode's air, rig and odometry noise (domain randomisation)."""
