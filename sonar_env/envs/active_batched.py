@@ -146,7 +146,6 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         self._potential = np.zeros(n)
         self._elapsed = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
-        self._resolved = np.zeros((n, self._K), dtype=bool)
         self._fps = np.zeros(n, dtype=np.int64)
         self._nblobs = np.zeros(n, dtype=np.int64)
 
