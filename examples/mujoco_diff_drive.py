@@ -36,6 +36,7 @@ from sonar_env.integrations.mujoco import MujocoSonar, scene_to_mjcf
 from sonar_env.layouts import box_walls
 from sonar_env.mapping import WorldGrid
 from sonar_env.robot import ActionV1, target_v1
+from sonar_env.tasks import V1_ROI
 
 #: The room (1.8 x 1.6 m), its poles (from the start, the pole at (1.22, 1.0) hides behind
 #: the one at (1.15, 1.0)) and a box in a corner.
@@ -67,7 +68,10 @@ def run(policy_name: str, max_actions: int, out: Path, mcap: Path | None = None)
     wall = time.perf_counter()
     single_thread_blas()  # small matrices: threaded BLAS only fights for the cores
     model, data, scene = build()
-    sonar = MujocoSonar(model, data, site="sonar_bar", world=WORLD, rng=np.random.default_rng(0))
+    # The v1 field of view, which the v1 policies were trained on (4.4 readings a second).
+    sonar = MujocoSonar(
+        model, data, site="sonar_bar", roi=V1_ROI, world=WORLD, rng=np.random.default_rng(0)
+    )
     robot = DiffDrive(model, data)
     policy = load_policy(policy_name, task="room")
     path, odometry = [robot.true_pose(data)], [robot.odometry]

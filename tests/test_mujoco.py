@@ -11,6 +11,7 @@ from recon import RoiGrid
 from sonar_env.geometry import Pose
 from sonar_env.mapping import OccupancyMap, WorldGrid
 from sonar_env.scene import Scene, Wall
+from sonar_env.tasks import V1_ROI
 
 
 def _mujoco():  # the tests below need the .[mujoco] extra; the grid test does not
@@ -130,7 +131,7 @@ def test_poles_in_an_mjcf_reach_the_map_within_the_task_tolerance():
         r = sonar.update(data)
         if r is not None:
             readings.append(r)
-    assert len(readings) == 4  # a reading every 0.229 s: see SensorTiming
+    assert len(readings) == 7  # a reading every 0.140 s at the default ROI: see SensorTiming
     score = sonar.score(data, tolerance=0.03)
     assert score.resolved.all() and score.false_positives == 0
     # Readings carry their detections in the world frame.
@@ -189,8 +190,11 @@ def test_full_window_slows_the_readings_and_triggered_mode_waits():
     model = mujoco.MjModel.from_xml_string(_bar_xml(POLES))
     data = mujoco.MjData(model)
     gated = MujocoSonar(model, data)
+    deep = MujocoSonar(model, data, roi=V1_ROI)
     full = MujocoSonar(model, data, timing=SensorTiming(window="full"))
-    assert gated.period == pytest.approx(4 * 5.12e-3 + 16 * 600 * 2 * 10 / 921_600)
+    # The default ROI's gate is samples 560-903, the v1 ROI's 424-1023 (to the record's end).
+    assert gated.period == pytest.approx(4 * 5.12e-3 + 16 * 344 * 2 * 10 / 921_600)
+    assert deep.period == pytest.approx(4 * 5.12e-3 + 16 * 600 * 2 * 10 / 921_600)
     assert full.period == pytest.approx(4 * 5.12e-3 + 32768 * 10 / 921_600)
     once = MujocoSonar(model, data, continuous=False)
     stamps = []
@@ -287,11 +291,13 @@ def test_mcap_log_holds_foxglove_messages_that_decode_back():
     got: dict[str, list] = {}
     for schema, channel, message in make_reader(buffer).iter_messages():
         got.setdefault(channel.topic, []).append((schema.name, json.loads(message.data)))
+    n = len(readings)  # 3 in 0.5 s at the default ROI (one every 0.140 s)
+    assert n == 3
     assert {t: len(v) for t, v in got.items()} == {
-        "/tf": 2,
-        "/sonar/pose": 2,
-        "/sonar/detections": 2,
-        "/map": 2,
+        "/tf": n,
+        "/sonar/pose": n,
+        "/sonar/detections": n,
+        "/map": n,
     }
     name, cloud = got["/sonar/detections"][-1]
     assert name == "foxglove.PointCloud" and cloud["point_stride"] == 12
@@ -334,3 +340,18 @@ def test_only_the_faces_of_a_box_that_look_at_the_bar_echo():
     assert [(w.start[0], w.end[0]) for w in ahead] == [(pytest.approx(0.6),) * 2]
     corner = sonar._scene(sonar._obstacles, Pose(0.3, 0.5, -1.0)).walls
     assert len(corner) == 2  # the near face and the side face
+
+
+def test_roi_picks_the_field_of_view_and_conflicts_with_a_given_matrix():
+    mujoco = _mujoco()
+    from sonar_env.integrations.mujoco import DEFAULT_ROI, MujocoSonar
+    from sonar_env.sensing import default_sensing_matrix
+
+    model = mujoco.MjModel.from_xml_string(_bar_xml(POLES))
+    data = mujoco.MjData(model)
+    assert MujocoSonar(model, data).sensor.sensing_matrix.grid == DEFAULT_ROI
+    assert MujocoSonar(model, data, roi=V1_ROI).sensor.sensing_matrix.grid == V1_ROI
+    sonar = MujocoSonar(model, data)
+    H = default_sensing_matrix(V1_ROI, sonar.rig, sonar.medium)
+    with pytest.raises(ValueError, match="not both"):
+        MujocoSonar(model, data, sensing_matrix=H, roi=V1_ROI)

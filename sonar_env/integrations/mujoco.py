@@ -30,7 +30,7 @@ import numpy as np
 from gymnasium.error import DependencyNotInstalled
 from numpy.typing import NDArray
 
-from recon import SensingMatrix
+from recon import RoiGrid, SensingMatrix
 from sonar_env import matching
 from sonar_env.acoustics import Medium, Rig
 from sonar_env.backends.base import Acquisition
@@ -40,7 +40,6 @@ from sonar_env.mapping import OccupancyMap, WorldGrid
 from sonar_env.scene import Cylinder, Scene, Wall
 from sonar_env.sensing import default_sensing_matrix, simulated_background
 from sonar_env.sensor import Reading, SonarSensor
-from sonar_env.tasks import V1_ROI
 
 try:
     import mujoco
@@ -57,6 +56,12 @@ _PLANE = int(mujoco.mjtGeom.mjGEOM_PLANE)
 _VERTICAL = math.cos(math.radians(10.0))
 #: Cell size of the map built over a model's floor (the v1 observation's 2.5 cm), metres.
 MAP_RESOLUTION = 0.025
+#: The sensor's default field of view: 18 x 18 cells of 1.25 cm centred 0.60 m ahead (0.49
+#: to 0.71 m ahead, +-11 cm), v0's ROI. Its range gate is 344 samples of each channel's 1024
+#: (the third of BRIEF section 6), so the board delivers 7.1 readings a second at 921,600
+#: baud. The v1 field of view (``roi=V1_ROI``, 0.375 to 0.825 m) runs its gate to the end
+#: of the record, 600 samples: 4.4 readings a second. Depth of field costs rate on the wire.
+DEFAULT_ROI = RoiGrid(18, 18, 0.0125, (0.60, 0.0))
 
 
 @dataclass(frozen=True)
@@ -69,10 +74,11 @@ class SensorTiming:
     capture as soon as the transfer ends and reconstructs while the board listens
     (``overlap_reconstruction``), so the wire sets the rate (BRIEF section 6).
 
-    At the defaults and the v1 ROI the gated window is samples 424-1023 of each channel:
-    16 x 600 int16 = 19.2 kB, 0.208 s at 921,600 baud; with the 20.5 ms of listening a
-    capture completes every 0.229 s (4.4 per second), each reading 5 ms after its transfer.
-    The whole record (``window="full"``, 32 KiB) takes 0.356 s on the wire.
+    At the defaults and the default ROI (:data:`DEFAULT_ROI`) the gated window is samples
+    560-903 of each channel: 16 x 344 int16 = 11.0 kB, 0.119 s at 921,600 baud; with the
+    20.5 ms of listening a capture completes every 0.140 s (7.1 per second), each reading 5 ms
+    after its transfer. The v1 ROI's gate (samples 424-1023) takes 0.208 s (4.4 per second);
+    the whole record (``window="full"``, 32 KiB) 0.356 s.
 
     Attributes:
         shots: Transmitters fired per capture (each one shot).
@@ -479,7 +485,10 @@ class MujocoSonar:
         rig: The simulated bar (:meth:`Rig.paper` by default).
         medium: The simulated air (20 C, 50% RH by default).
         sensing_matrix: H in the solver's representation; its grid is the ROI (default:
-            the model H of ``sonar_env.tasks.V1_ROI`` in complex baseband, OMP-C).
+            the model H of ``roi`` in complex baseband, OMP-C).
+        roi: The field of view the model H is built over when no ``sensing_matrix`` is
+            given (default :data:`DEFAULT_ROI`; ``sonar_env.tasks.V1_ROI`` for what the v1
+            policies were trained on, at 4.4 readings a second instead of 7.1).
         timing: The board's clock (:class:`SensorTiming` defaults).
         world: The map's grid (default: the floor plane's extent, 2.5 cm cells).
         rng: Source of the simulated noise (default: ``np.random.default_rng(0)``).
@@ -502,6 +511,7 @@ class MujocoSonar:
         rig: Rig | None = None,
         medium: Medium | None = None,
         sensing_matrix: SensingMatrix | None = None,
+        roi: RoiGrid | None = None,
         timing: SensorTiming | None = None,
         world: WorldGrid | None = None,
         rng: np.random.Generator | None = None,
@@ -526,17 +536,26 @@ class MujocoSonar:
                     "MujocoSonar simulates its captures: pass a sensor whose backend is a "
                     f"SimulatedBackend, not {type(sensor.backend).__name__}"
                 )
-            if rig is not None or medium is not None or sensing_matrix is not None:
-                raise ValueError("give either sensor= or rig=/medium=/sensing_matrix=, not both")
+            if (
+                rig is not None
+                or medium is not None
+                or sensing_matrix is not None
+                or roi is not None
+            ):
+                raise ValueError(
+                    "give either sensor= or rig=/medium=/sensing_matrix=/roi=, not both"
+                )
             self.backend, self.sensor = sensor.backend, sensor
             self.rig, self.medium = sensor.backend.rig, sensor.backend.medium
         else:
             self.rig = rig if rig is not None else Rig.paper()
             self.medium = medium if medium is not None else Medium()
+            if sensing_matrix is not None and roi is not None:
+                raise ValueError("give sensing_matrix= (its grid is the ROI) or roi=, not both")
             H = (
                 sensing_matrix
                 if sensing_matrix is not None
-                else default_sensing_matrix(V1_ROI, self.rig, self.medium)
+                else default_sensing_matrix(roi or DEFAULT_ROI, self.rig, self.medium)
             )
             self.backend = SimulatedBackend(Scene(), self.rig, self.medium)
             self.sensor = SonarSensor(
