@@ -71,9 +71,10 @@ def benchmark(
     unknown = [t for t in tasks if t not in sonar_env.TASKS]
     if unknown:
         raise ValueError(f"--tasks: unknown {unknown}; known: {', '.join(sorted(sonar_env.TASKS))}")
-    bad = [p for p in policies if p not in POLICY_NAMES and not p.endswith(".zip")]
+    known = (*POLICY_NAMES, "expert")
+    bad = [p for p in policies if p not in known and not p.endswith(".zip")]
     if bad:
-        raise ValueError(f"--policies: unknown {bad}; known: {', '.join(POLICY_NAMES)} or a .zip")
+        raise ValueError(f"--policies: unknown {bad}; known: {', '.join(known)} or a .zip")
     kwargs = env_kwargs or {}
     seeds = {t: episode_seeds(seed + i, episodes) for i, t in enumerate(TASK_NAMES) if t in tasks}
     for t in tasks:
@@ -117,8 +118,9 @@ def leaderboard(out: dict[str, Any]) -> str:
         ]
         for name, r in sorted(rows.items(), key=lambda kv: -kv[1]["exact_map_rate"]):
             lo, hi = r["exact_map_ci"]
+            label = "expert (privileged: the ceiling)" if name == "expert" else name
             lines.append(
-                f"| {name} | {r['exact_map_rate']:.3f} | [{lo:.3f}, {hi:.3f}] | "
+                f"| {label} | {r['exact_map_rate']:.3f} | [{lo:.3f}, {hi:.3f}] | "
                 f"{r['shadowed_resolved_rate']:.3f} | {r['f1']:.3f} | {r['fp_per_episode']:.2f} | "
                 f"{r['moves_mean']:.2f} | {r['path_length_mean']:.2f} |"
             )
@@ -308,7 +310,11 @@ def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> l
         for task, rows in out["results"].items():
             # The best policy's first test episode that ends in an exact map (what solving
             # the task looks like), else its first; the title says which.
-            best = max(rows, key=lambda p: rows[p]["exact_map_rate"])
+            # (The privileged expert is a reference, not a policy a user can load.)
+            playable = [p for p in rows if p != "expert"]
+            if not playable:
+                continue
+            best = max(playable, key=lambda p: rows[p]["exact_map_rate"])
             eps = out["per_episode"][task][best]
             seed = next((e["seed"] for e in eps if e["exact_map"]), eps[0]["seed"])
             path = directory / f"strip_{task}.png"

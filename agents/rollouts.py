@@ -66,24 +66,41 @@ def run_episodes_v1(
     import gymnasium as gym
 
     from agents.policies_v1 import load_policy
+    from sonar_env.backends.simulated import SimulatedBackend
     from sonar_env.envs import ENV_ID_V1, register_envs
 
     register_envs()
-    pol = load_policy(policy, task=task)
-    if hasattr(pol, "policy"):  # an SB3 model: one small forward pass per step
-        import torch
-
-        torch.set_num_threads(1)  # more threads only spin against the env on 2 cores
     env = gym.make(ENV_ID_V1, task=task, split=split, **(env_kwargs or {}))
+    expert = None
+    if policy == "expert":
+        # The privileged ceiling: it plans from the simulator's ground truth.
+        from agents.expert_v1 import PrivilegedExpertV1
+
+        if not isinstance(getattr(env.unwrapped, "backend", None), SimulatedBackend):
+            env.close()
+            raise ValueError(
+                "--policy expert reads the simulator's ground truth: it runs on the simulator "
+                "only (use --backend sim)"
+            )
+        expert = PrivilegedExpertV1()
+    else:
+        pol = load_policy(policy, task=task)
+        if hasattr(pol, "policy"):  # an SB3 model: one small forward pass per step
+            import torch
+
+            torch.set_num_threads(1)  # more threads only spin against the env on 2 cores
     out = []
     try:
         for s in seeds:
             obs, info = env.reset(seed=int(s), options=reset_options)
             start, total, actions = True, 0.0, []
             while True:
-                a, _ = pol.predict(obs, episode_start=np.array([start]), deterministic=True)
+                if expert is not None:
+                    action = expert.act(env.unwrapped)
+                else:
+                    a, _ = pol.predict(obs, episode_start=np.array([start]), deterministic=True)
+                    action = int(np.asarray(a).item())
                 start = False
-                action = int(np.asarray(a).item())
                 actions.append(action)
                 obs, r, term, trunc, info = env.step(action)
                 total += float(r)

@@ -1,0 +1,214 @@
+"""A privileged teacher for SonarMapping-v1: it reads the simulator's ground truth.
+
+The expert is not a baseline and never runs on a board: it knows where every pole is and
+which of them the map has not resolved yet, and it plans its next view from that. It
+measures a task's ceiling: what a policy that looked exactly where the shadowed poles hide
+would score with this sensor, this fusion and this odometry (`sonar-env evaluate --env v1
+--policy expert`). A learned policy far below it has more to learn; a task where it fails
+too is limited by the sensing, not by the policy. It was also tried as a teacher for
+behaviour cloning and DAgger ("learning by cheating", Chen et al., CoRL 2019): see
+docs/agents.md for why the student fell short.
+
+What it knows is limited to what a student could infer, as far as that goes ("the
+imitation gap"): it is privileged only about poles near what the map has already found
+(within :data:`FOUND_RADIUS` of a blob), which is where a shadowed pole hides. Anywhere
+else it explores as an observer would, towards the unobserved cells of the map. The plan,
+at every step, over the 13 moves of :class:`~sonar_env.robot.ActionV1`:
+
+1. STOP once every pole is resolved, or when nothing is left to find nearby and no move
+   observes anything new.
+2. With an unresolved pole near a blob: the move whose pose sees the most such poles, a
+   pole counting when its centre lies in the field of view and the occlusion labeller
+   does not call it shadowed from there; among equals, the one whose viewing directions
+   of those poles are newest (a pole missed from one direction is looked at from
+   another), then the shortest. When no single move sees one, the first move of the best
+   two-move sequence; when no two moves do, the move that best faces the nearest one.
+3. Otherwise (poles remain, none near a blob): the move whose field of view covers the
+   most map cells no reading has covered.
+
+Every pose is planned from the true pose with the commanded relative motion, the way the
+env executes it (odometry noise aside).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sonar_env.geometry import Pose
+from sonar_env.robot import V1_PIVOTS, ActionV1, target_v1
+
+#: The moves (every action but STOP and ACQUIRE).
+MOVES = tuple(int(a) for a in ActionV1 if a > ActionV1.ACQUIRE)
+#: Viewing directions closer than this to one already used add nothing new, radians.
+NEW_DIRECTION = math.radians(20.0)
+#: A pole within this distance of a blob of the map counts as found, metres: the cluster
+#: radius of the tasks (0.13 m) twice, the planted shadow depth (<= 0.14 m) with margin.
+FOUND_RADIUS = 0.30
+#: Exploration stops when no move would cover this many unobserved map cells.
+MIN_NEW_CELLS = 8
+
+
+class PrivilegedExpertV1:
+    """Plans each action of a v1 env from its ground truth (see the module docstring).
+
+    Args:
+        margin: Distance inside the field of view's edges a pole's centre must be, metres.
+    """
+
+    name = "expert"
+
+    def __init__(self, margin: float = 0.01) -> None:
+        self.margin = margin
+        self._views: list[list[float]] = []
+        self._episode: object | None = None
+        self._last: Pose | None = None
+
+    def act(self, env: Any) -> int:
+        """The next action for ``env`` (the unwrapped single env, mid-episode)."""
+        if env._steps == 0 or self._episode is not env.scene:
+            # A new episode: forget the directions used.
+            self._episode = env.scene
+            self._views = [[] for _ in env.scene.cylinders]
+            self._last = None
+        score = env._score()
+        todo = np.flatnonzero(~score.resolved)
+        centers = env.scene.centers
+        if self._last != env.true_pose:
+            # Where the last reading was taken: the directions it looked at its poles from
+            # (whoever chose the move, the expert or a student being corrected).
+            self._last = q = env.true_pose
+            for k in self._seen(env, q, np.arange(len(centers)), centers):
+                self._views[k].append(math.atan2(q.y - centers[k, 1], q.x - centers[k, 0]))
+        if len(todo) == 0:
+            return int(ActionV1.STOP)
+        found = score.blobs
+        if len(found):
+            near = np.min(
+                np.hypot(
+                    centers[todo, 0, None] - found[None, :, 0],
+                    centers[todo, 1, None] - found[None, :, 1],
+                ),
+                axis=1,
+            )
+            todo = todo[near <= FOUND_RADIUS]
+        else:
+            todo = todo[:0]
+        if len(todo) == 0:
+            return self._explore(env)
+        best: tuple[float, ...] | None = None
+        best_action = -1
+        poses: dict[int, Pose] = {}
+        for a in MOVES:
+            q = self._reached(env, env.pose, env.true_pose, a)
+            if q is None:
+                continue
+            poses[a] = q
+            seen = self._seen(env, q, todo, centers)
+            if not len(seen):
+                continue
+            novelty = sum(self._novelty(k, q, centers) for k in seen)
+            if novelty == 0.0:
+                continue  # seen from there already, and still unresolved: look elsewhere
+            key = (len(seen), novelty, -_cost(a))
+            if best is None or key > best:
+                best, best_action = key, a
+        if best_action >= 0:
+            return best_action
+        # Two moves ahead: the first move of the sequence that sees the most.
+        best2 = (0, 0.0)
+        for a, q in poses.items():
+            believed = target_v1(env.pose, a)
+            for b in MOVES:
+                q2 = self._reached(env, believed, q, b)
+                if q2 is None:
+                    continue
+                seen = self._seen(env, q2, todo, centers)
+                if not seen or sum(self._novelty(k, q2, centers) for k in seen) == 0.0:
+                    continue
+                key2 = (len(seen), -_cost(a) - _cost(b))
+                if key2 > best2:
+                    best2, best_action = key2, a
+        if best_action >= 0:
+            return best_action
+        if not poses:
+            return int(ActionV1.STOP)
+        return self._approach(poses, todo, centers)
+
+    def _explore(self, env: Any) -> int:
+        """The move covering the most unobserved map cells (STOP when none covers enough)."""
+        views = env.map.views.reshape(-1)
+        best, best_action = MIN_NEW_CELLS - 1, int(ActionV1.STOP)
+        for a in MOVES:
+            q = self._reached(env, env.pose, env.true_pose, a)
+            if q is None:
+                continue
+            cells = env.map.footprint(target_v1(env.pose, a))[0]
+            new = int(np.count_nonzero(views[np.unique(cells)] == 0))
+            if new > best or (
+                new == best and best_action != ActionV1.STOP and _cost(a) < _cost(best_action)
+            ):
+                best, best_action = new, a
+        return best_action
+
+    def _novelty(self, k: int, q: Pose, centers: NDArray[np.float64]) -> float:
+        bearing = math.atan2(q.y - centers[k, 1], q.x - centers[k, 0])
+        used = self._views[k]
+        if not used:
+            return 1.0
+        gap = min(abs(math.remainder(bearing - u, math.tau)) for u in used)
+        return min(gap / NEW_DIRECTION, 1.0)
+
+    @staticmethod
+    def _reached(env: Any, believed: Pose, true: Pose, action: int) -> Pose | None:
+        target = target_v1(believed, action)
+        q = true.compose(*believed.relative(target))
+        if not env._allowed(q, env.scene, env.bounds, env.boxes):
+            return None
+        return q
+
+    def _seen(
+        self, env: Any, q: Pose, todo: NDArray[np.int64], centers: NDArray[np.float64]
+    ) -> list[int]:
+        roi = env.roi
+        half = roi.cols * roi.pitch / 2 - self.margin
+        depth = roi.rows * roi.pitch / 2 - self.margin
+        cx, cy = roi.center
+        c, s = math.cos(q.heading), math.sin(q.heading)
+        inside = []
+        for k in todo:
+            dx, dy = centers[k, 0] - q.x, centers[k, 1] - q.y
+            bx, by = c * dx + s * dy, -s * dx + c * dy
+            if abs(bx - cx) <= depth and abs(by - cy) <= half:
+                inside.append(int(k))
+        if not inside:
+            return []
+        shadowed = env._labeller.shadowed(env.scene, q)
+        return [k for k in inside if not shadowed[k]]
+
+    @staticmethod
+    def _approach(
+        poses: dict[int, Pose], todo: NDArray[np.int64], centers: NDArray[np.float64]
+    ) -> int:
+        def miss(q: Pose) -> float:
+            d = np.hypot(centers[todo, 0] - q.x, centers[todo, 1] - q.y)
+            k = int(todo[int(np.argmin(d))])
+            dx, dy = centers[k, 0] - q.x, centers[k, 1] - q.y
+            off = abs(math.remainder(math.atan2(dy, dx) - q.heading, math.tau))
+            return off + abs(math.hypot(dx, dy) - V1_PIVOTS[1])
+
+        return min(poses, key=lambda a: (miss(poses[a]), _cost(a)))
+
+
+def _cost(action: int) -> float:
+    """A move's length on the floor, metres (a turn counts 2 cm): ties go to short moves."""
+    a = ActionV1(action)
+    if a.name.startswith("ORBIT"):
+        k = (a - ActionV1.ORBIT_LEFT_NEAR) // 2
+        return V1_PIVOTS[k] * math.radians(15.0)
+    if a.name.startswith("TURN"):
+        return 0.02
+    return 0.10

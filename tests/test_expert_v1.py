@@ -1,0 +1,68 @@
+"""The privileged expert: the ceiling a policy that knows the ground truth reaches."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sonar_env  # noqa: F401 (registers the envs)
+from agents.expert_v1 import PrivilegedExpertV1
+from agents.rollouts import run_episodes_v1
+from sonar_env import Pose, Scene
+from sonar_env.robot import ActionV1
+
+
+def _episode(env, expert, **reset):
+    env.reset(**reset)
+    actions = []
+    while True:
+        a = expert.act(env.unwrapped)
+        actions.append(a)
+        _, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            return actions, info
+
+
+def test_expert_looks_behind_the_occluder_then_stops():
+    # A pole 12 cm straight behind another, 0.6 m ahead: shadowed from the start pose.
+    env = gym.make("sonar_env/SonarMapping-v1", task="cluster", split="train")
+    scene = Scene([(1.6, 1.0), (1.72, 1.0)])
+    actions, info = _episode(
+        env, PrivilegedExpertV1(), seed=0, options={"scene": scene, "pose": Pose(1.0, 1.0, 0.0)}
+    )
+    assert info["shadowed_at_start"] == 1
+    assert info["exact_map"] and info["shadowed_resolved"] == 1
+    assert actions[-1] == ActionV1.STOP and 2 <= len(actions) <= 4  # one or two views, STOP
+    # It sees the pair from the start: no search, a move that looks past the occluder.
+    assert ActionV1.TURN_LEFT not in actions and ActionV1.TURN_RIGHT not in actions
+
+
+def test_expert_searches_for_what_the_map_has_not_found():
+    # Nothing in view at the start: it explores (turns towards unobserved floor), never STOPs
+    # while a pole is left to find, and finds it.
+    env = gym.make("sonar_env/SonarMapping-v1", task="cluster", split="train")
+    scene = Scene([(1.0, 1.6), (1.0, 1.72)])  # 90 degrees to the left
+    actions, info = _episode(
+        env, PrivilegedExpertV1(), seed=0, options={"scene": scene, "pose": Pose(1.0, 1.0, 0.0)}
+    )
+    assert actions[0] in (ActionV1.TURN_LEFT, ActionV1.TURN_RIGHT)
+    assert info["poles_resolved"] == 2
+
+
+def test_expert_is_deterministic_and_runs_through_the_rollouts():
+    a = run_episodes_v1("expert", "cluster", [11, 12, 13])
+    b = run_episodes_v1("expert", "cluster", [11, 12, 13])
+    assert [e.actions for e in a] == [e.actions for e in b]
+    assert np.mean([e.exact_map for e in a]) >= 2 / 3
+
+
+def test_expert_refuses_a_backend_without_ground_truth(tmp_path):
+    from sonar_env.backends.replay import ReplayBackend
+    from tests.test_recording import _record
+
+    path = tmp_path / "run.h5"
+    _record(path, 2)
+    with pytest.raises(ValueError, match="simulator only"):
+        kwargs = {"backend": ReplayBackend(path), "reward": "infogain"}
+        run_episodes_v1("expert", "cluster", [0], env_kwargs=kwargs)
