@@ -36,22 +36,37 @@ def _info_list(info: dict[str, Any], n: int, rows: list[int] | None = None) -> l
     ``rows``: only these sub-envs, in this order (None: all ``n``).
     """
     rows = list(range(n)) if rows is None else rows
-    out: list[dict[str, Any]] = [{} for _ in rows]
+    keys: list[str] = []
+    columns: list[list[Any]] = []
+    masks: list[list[bool] | None] = []
     for key, value in info.items():
         if key.startswith("_") and key[1:] in info:
             continue
         mask = info.get(f"_{key}")
         if isinstance(value, dict):
-            for j, (i, sub) in enumerate(zip(rows, _info_list(value, n, rows), strict=True)):
-                if mask is None or mask[i]:
-                    out[j][key] = sub
-            continue
-        # tolist() turns a numeric array into Python numbers in one call; object arrays
-        # (tuples of masks) and other values are taken item by item.
-        arr = np.asarray(value) if not isinstance(value, np.ndarray) else value
-        items = arr.tolist() if arr.dtype != object else list(arr)
+            nested = _info_list(value, n, rows)
+            items: list[Any] = [None] * n
+            for i, sub in zip(rows, nested, strict=True):
+                items[i] = sub
+        else:
+            # tolist() turns a numeric array into Python numbers in one call; object arrays
+            # (tuples of masks) and other values are taken item by item.
+            arr = np.asarray(value) if not isinstance(value, np.ndarray) else value
+            items = arr.tolist() if arr.dtype != object else list(arr)
+        keys.append(key)
+        columns.append(items)
+        # A mask that keeps every row (the batched envs' usual info) needs no test per row.
+        kept = None if mask is None else np.asarray(mask, dtype=bool)
+        masks.append(None if kept is None or kept.all() else kept.tolist())
+    if all(m is None for m in masks):
+        # One dict per row from the columns' items, in the info's key order.
+        if len(rows) == n and rows == list(range(n)):
+            return [dict(zip(keys, values, strict=True)) for values in zip(*columns, strict=True)]
+        return [dict(zip(keys, [c[i] for c in columns], strict=True)) for i in rows]
+    out: list[dict[str, Any]] = [{} for _ in rows]
+    for key, items, keep in zip(keys, columns, masks, strict=True):
         for j, i in enumerate(rows):
-            if mask is None or mask[i]:
+            if keep is None or keep[i]:
                 out[j][key] = items[i]
     return out
 
@@ -112,10 +127,14 @@ class GymnasiumVecEnvAdapter(VecEnv):
         self._actions = None
         dones = np.logical_or(terminated, truncated)
         final_keys = ("final_obs", "_final_obs", "final_info", "_final_info")
-        infos = _info_list({k: v for k, v in info.items() if k not in final_keys}, self.num_envs)
-        time_limit = (truncated & ~terminated).tolist()
-        for i in range(self.num_envs):
-            infos[i]["TimeLimit.truncated"] = time_limit[i]
+        cut = truncated & ~terminated
+        step_info = {k: v for k, v in info.items() if k not in final_keys}
+        # SB3's key, last in each dict as DummyVecEnv adds it, on every row.
+        step_info.pop("TimeLimit.truncated", None)
+        step_info.pop("_TimeLimit.truncated", None)
+        step_info["TimeLimit.truncated"] = cut
+        infos = _info_list(step_info, self.num_envs)
+        time_limit = cut.tolist()
         if dones.any() and self._same_step:
             # The env reset them inside its step: the info rows are the new episodes' reset
             # infos, the ended episodes' last observation and info are in final_obs/info.

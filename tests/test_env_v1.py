@@ -144,6 +144,50 @@ def test_a_blob_on_a_wall_is_not_a_false_positive() -> None:
     assert s.false_positives == 1
 
 
+def test_egocentric_window_equals_its_definition() -> None:
+    from sonar_env.envs.active_mapping import (
+        EGO_BEHIND,
+        EGO_CELLS,
+        EGO_RESOLUTION,
+        egocentric,
+    )
+
+    env = ActiveMappingEnv(task="cluster")
+    env.reset(seed=4)
+    for a in (ActionV1.ORBIT_LEFT_MID, ActionV1.FORWARD, ActionV1.TURN_LEFT):
+        env.step(a)
+    log_odds, views = env.map.log_odds.reshape(-1), env.map.views.reshape(-1)
+    x0, y0, res, nx, ny = env._ego_grid
+    rng = np.random.default_rng(0)
+    # The bar's own poses, then poses partly and wholly off the map, any heading.
+    poses = [(env.pose.x, env.pose.y, env.pose.heading)]
+    poses += [
+        (x0 + rng.uniform(-1, 3), y0 + rng.uniform(-1, 3), rng.uniform(-7, 7)) for _ in range(5)
+    ]
+    for px, py, h in poses:
+        c, s = math.cos(h), math.sin(h)
+        occupancy = np.empty(EGO_CELLS * EGO_CELLS, np.uint8)
+        observed = np.empty_like(occupancy)
+        egocentric(log_odds, views, px, py, c, s, env._ego_grid, occupancy, observed)
+        # The nearest world cell of each window cell's centre, as the kernel steps to it.
+        by0 = EGO_CELLS * EGO_RESOLUTION / 2 - 0.5 * EGO_RESOLUTION
+        sx, sy = (s * EGO_RESOLUTION) * (1.0 / res), (-c * EGO_RESOLUTION) * (1.0 / res)
+        want_occ, want_obs = np.full_like(occupancy, 255), np.full_like(observed, 255)
+        for r in range(EGO_CELLS):
+            bx = (r + 0.5) * EGO_RESOLUTION - EGO_BEHIND
+            wx = (px + c * bx - s * by0 - x0) * (1.0 / res)
+            wy = (py + s * bx + c * by0 - y0) * (1.0 / res)
+            for col in range(EGO_CELLS):
+                ix, iy = math.floor(wx + col * sx), math.floor(wy + col * sy)
+                if 0 <= ix < nx and 0 <= iy < ny:
+                    j, k = iy * nx + ix, r * EGO_CELLS + col
+                    lo = log_odds[j]
+                    want_occ[k] = 128 if lo == 0 else np.rint(255.0 / (1.0 + np.exp(-lo)))
+                    want_obs[k] = min(views[j], 15) * 17
+        np.testing.assert_array_equal(occupancy, want_occ)
+        np.testing.assert_array_equal(observed, want_obs)
+
+
 def test_compiled_batch_score_equals_linear_sum_assignment() -> None:
     rng = np.random.default_rng(0)
     world = WorldGrid(1.0, 1.0, 0.025)

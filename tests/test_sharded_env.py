@@ -43,6 +43,43 @@ def test_shards_give_the_batched_envs_episodes_bit_for_bit(workers):
     assert all(not p.is_alive() for p in sharded._processes)
 
 
+def _rows_that_ended(step):
+    """A SAME_STEP step with ``final_info`` and ``final_obs`` cut to the rows that ended."""
+    obs, reward, terminated, truncated, info = step
+    info = dict(info)
+    ended = info.get("_final_obs")
+    if ended is not None:
+        info["final_obs"] = {k: v[ended] for k, v in info["final_obs"].items()}
+        info["final_info"] = {k: v[ended] for k, v in info["final_info"].items()}
+    return obs, reward, terminated, truncated, info
+
+
+def test_v1_shards_autoreset_in_the_same_step_as_the_batched_env():
+    from gymnasium.vector import AutoresetMode
+
+    from sonar_env.envs.active_batched import BatchedActiveMappingEnv
+
+    kw = {"task": "cluster", "max_steps": 4, "autoreset_mode": AutoresetMode.SAME_STEP}
+    sharded = ShardedVectorEnv(N, workers=2, batched=BatchedActiveMappingEnv, **kw)
+    batched = BatchedActiveMappingEnv(N, **kw)
+    try:
+        assert same(sharded.reset(seed=3), batched.reset(seed=3))
+        rng = np.random.default_rng(2)
+        ends = 0
+        for _ in range(16):  # STOPs and step-limit cuts, in one shard or both
+            actions = rng.integers(1, sharded.single_action_space.n, N)
+            actions[rng.random(N) < 0.2] = 0
+            a, b = sharded.step(actions), batched.step(actions)
+            # Rows that did not end are free in Gymnasium's layout (the shards send the
+            # ended rows of final_obs alone); the ended rows and all else agree bit for bit.
+            assert same(_rows_that_ended(a), _rows_that_ended(b))
+            ends += int(np.sum(a[2] | a[3]))
+        assert ends >= 4
+    finally:
+        sharded.close()
+        batched.close()
+
+
 def test_make_vec_takes_workers():
     env = gym.make_vec(ENV_ID, num_envs=4, vectorization_mode="vector_entry_point", workers=2)
     try:

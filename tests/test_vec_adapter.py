@@ -18,11 +18,22 @@ def _same_obs(a: dict, b: dict) -> bool:
 
 
 @pytest.mark.parametrize(
-    ("env_id", "workers"), [(V1, 1), (V1, 2), ("sonar_env/SonarMapping-v0", 1)]
+    ("env_id", "workers", "kw"),
+    [
+        (V1, 1, {"task": "cluster", "max_steps": 6}),
+        (V1, 2, {"task": "cluster", "max_steps": 6}),
+        # Domain randomisation and odometry noise (test split): an episode the step limit
+        # cuts draws its next one's layout, rig and air between its last capture's noise
+        # key and the next episode's first, inside one batched step.
+        (V1, 1, {"task": "cluster", "split": "test", "max_steps": 4}),
+        # Walls: the simulator's per-capture path takes the keys drawn beforehand too.
+        (V1, 1, {"task": "room", "max_steps": 3}),
+        ("sonar_env/SonarMapping-v0", 1, {"max_steps": 6}),
+    ],
 )
-def test_adapter_matches_dummy_vec_env(env_id: str, workers: int) -> None:
+def test_adapter_matches_dummy_vec_env(env_id: str, workers: int, kw: dict) -> None:
     # v1 resets ended episodes inside the step (SAME_STEP), sharded too; v0 by a masked reset.
-    n, kw = 3, ({"task": "cluster", "max_steps": 6} if env_id == V1 else {"max_steps": 6})
+    n = 3
     adapter = make_vec_env(env_id, n, seed=11, workers=workers, **kw)
     dummy = DummyVecEnv([lambda: gym.make(env_id, **kw) for _ in range(n)])
     dummy.seed(11)

@@ -53,6 +53,10 @@ from sonar_env.acoustics.shadowing import leg_transmission, segments_cross
 from sonar_env.geometry import Pose
 from sonar_env.scene import Scene
 
+#: Where a capture's noise comes from: a generator, a key :func:`noise_key` already drew
+#: from one, or None (noise-free).
+NoiseSource = np.random.Generator | int | None
+
 #: A path is labelled shadowed when its two-way amplitude is below -10 dB (0.32) of the
 #: unshadowed echo: a pole 2.5-5 cm in front on the same axis takes it to -8..-13 dB per leg.
 SHADOW_THRESHOLD_DB = -10.0
@@ -184,7 +188,7 @@ class EchoSimulator:
         self,
         scenes: Sequence[Scene],
         poses: Sequence[Pose],
-        rngs: Sequence[np.random.Generator | None],
+        rngs: Sequence[NoiseSource],
         samples: NDArray[np.int64] | None = None,
     ) -> NDArray[np.float64]:
         """Captures of B scenes at once; capture b equals ``acquire(scenes[b], poses[b], rngs[b])``.
@@ -195,7 +199,9 @@ class EchoSimulator:
         Args:
             scenes: One scene per capture.
             poses: The bar's true pose per capture.
-            rngs: The noise source per capture (``None``: noise-free).
+            rngs: The noise source per capture: a generator, the key :func:`noise_key`
+                already drew from one (the capture is then that generator's, and the
+                generator is not touched here), or ``None`` (noise-free).
             samples: Flat indices into a capture (``tx * n_rx * n_samples + rx * n_samples
                 + sample``) to return; ``None`` returns whole captures. Noise lookups,
                 rounding and clipping then run on those samples only.
@@ -233,7 +239,7 @@ class EchoSimulator:
         samples: NDArray[np.int64],
         scenes: Sequence[Scene],
         poses: Sequence[Pose],
-        rngs: Sequence[np.random.Generator | None],
+        rngs: Sequence[NoiseSource],
     ) -> None:
         """:meth:`acquire_batch` of wall-free first-order scenes in one compiled call."""
         B, size = len(scenes), self.n * self.n * self.rig.n_samples
@@ -251,7 +257,7 @@ class EchoSimulator:
         pose = np.array([(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in poses])
         noise = self.rig.noise_lsb > 0
         noisy = np.array([r is not None and noise for r in rngs])
-        keys = np.array([0 if r is None else noise_key(r) for r in rngs], dtype=np.uint64)
+        keys = np.array([capture_key(r) for r in rngs], dtype=np.uint64)
         outside = kernels.first_order_batch(
             out,
             samples,
@@ -343,7 +349,7 @@ class EchoSimulator:
         out: NDArray[np.float64],
         echoes: NDArray[np.float64],
         samples: NDArray[np.int64],
-        rng: np.random.Generator | None,
+        rng: NoiseSource,
     ) -> None:
         """``out[i]``: sample ``samples[i]`` of the flat ``echoes`` through the rig and ADC.
 
@@ -358,7 +364,7 @@ class EchoSimulator:
             samples,
             self._background_flat,
             noisy,
-            np.uint64(noise_key(rng) if rng is not None else 0),
+            np.uint64(capture_key(rng)),
             _normal_table(),
             self.rig.noise_lsb,
             self._lo,
@@ -610,6 +616,21 @@ def _normal_table() -> NDArray[np.float32]:
     table = ndtri(np.stack([centre, centre / bins])).astype(np.float32)
     table.setflags(write=False)
     return table
+
+
+def capture_key(source: NoiseSource) -> int:
+    """The noise key of a capture: drawn from a generator now, or one drawn before.
+
+    A caller that must draw other numbers from the capture's generator after its key and
+    before the capture is simulated (the batched v1 env starting the next episode in the
+    step that ends one) draws the key with :func:`noise_key` and passes it instead; the
+    capture is the same. ``None`` (noise-free) gives 0.
+    """
+    if source is None:
+        return 0
+    if isinstance(source, int):
+        return source
+    return noise_key(source)
 
 
 def noise_key(rng: np.random.Generator) -> int:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -10,17 +10,31 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
+from sonar_env.acoustics import EchoSimulator
+from sonar_env.acoustics.simulator import NoiseSource, noise_key
 from sonar_env.envs.active_mapping import (
     EGO_CELLS,
     ActiveMappingEnv,
+    EpisodeDraw,
     RewardConfigV1,
     egocentric_batch,
     infogain_values,
 )
 from sonar_env.envs.batched import VectorStep, check_batch_arguments, reset_arguments
+from sonar_env.geometry import Pose
 from sonar_env.mapping import fuse_batch
 from sonar_env.matching import score_batch
 from sonar_env.robot import ActionV1, motion_cost
+from sonar_env.scene import Scene
+
+
+class _Capture(NamedTuple):
+    """One capture of a batched acquisition: simulator, scene, true pose, noise source."""
+
+    simulator: EchoSimulator
+    scene: Scene
+    pose: Pose
+    noise: NoiseSource
 
 
 def make_batched_v1(
@@ -176,7 +190,13 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         self._counts = np.zeros(n, dtype=np.int64)
         self._walls = np.zeros((n, self._W, 4))
         self._wall_counts = np.zeros(n, dtype=np.int64)
-        self._resolved = np.zeros((n, self._K), dtype=bool)
+        # The scores stay (a step may score only the sub-envs that started an episode);
+        # the new padding columns are False, as score_batch leaves padding.
+        resolved = np.zeros((n, self._K), dtype=bool)
+        old = getattr(self, "_resolved", None)
+        if old is not None:
+            resolved[:, : old.shape[1]] = old
+        self._resolved = resolved
         for i in range(n):
             if not self.envs[i]._done:
                 self._load_truth(i)
@@ -249,96 +269,91 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         truncated = stepped & ~stop & (self._elapsed >= self._limit)
         terminated = stop.copy()
         self._autoreset = terminated | truncated
-        if self.autoreset_mode is AutoresetMode.SAME_STEP and self._autoreset.any():
-            return self._reset_ended(reward, terminated, truncated)
         return self._observation(), reward, terminated, truncated, self._info()
 
     def _step_same(self, actions: NDArray[np.int64]) -> VectorStep:
-        """A SAME_STEP step: sub-envs that STOP start their next episode within it.
+        """A SAME_STEP step: the episodes that end start their next one within it.
 
-        A STOP acquires nothing, so the new episode's first acquisition joins the batch of
-        this step's others: one batched acquisition, solve and fusion per step. Only an
-        episode cut by the step limit (it acquired in this step) is reset after it.
+        One batched acquisition, solve and fusion per step, whatever ends. A STOP acquires
+        nothing, so the next episode's first capture takes its place in the batch. An
+        episode the step limit cuts acquires in this step; the cut is known before the
+        acquisition (it depends on the step count alone), so its sub-env draws, from its
+        own generator and in the single env's order, its last capture's noise key, the
+        next episode's layout and physics, and that episode's first capture's key; both
+        captures join the batch. The last one is fused and scored first (the final
+        observation and info), then the next episode starts and its first reading is fused.
         """
         n = self.num_envs
         stop = actions == ActionV1.STOP
+        go = ~stop
         stops = np.flatnonzero(stop)
         reward = np.zeros(n)
         if stops.size:
             # Their last state is the one already scored: the map did not change since.
             reward[stops] = (self._values() - self._potential)[stops]
-            stop_obs, stop_info = self._observation(stops), self._info()
+            stop_obs, stop_info = self._observation(stops), self._info(stops)
             for i in stops.tolist():
                 self._begin(i, {})
         cost = np.zeros(n)
         blocked = np.zeros(n, dtype=bool)
-        for i in np.flatnonzero(~stop).tolist():
+        for i in np.flatnonzero(go).tolist():
             env = self.envs[i]
             before = env.pose
             env._move(int(actions[i]))
             blocked[i] = env._blocked
             cost[i] = motion_cost(before, env.pose)
-        self._acquire_and_fuse(np.arange(n))
+        cut = np.flatnonzero(go & (self._elapsed + 1 >= self._limit)).tolist()
+        captures = [self._capture(env) for env in self.envs]
+        draws: list[EpisodeDraw] = []
+        for i in cut:
+            env = self.envs[i]
+            captures[i] = captures[i]._replace(noise=noise_key(env.np_random))
+            draw = env.draw_episode({})
+            draws.append(draw)
+            sim = captures[i].simulator if draw.simulator is None else draw.simulator
+            start = draw.layout
+            captures.append(_Capture(sim, start.scene, start.start, noise_key(env.np_random)))
+        detections = self._detect(captures)
+        self._fuse(np.arange(n), detections[:n])
         self._score()
-        go = ~stop
         value = self._values()
         paid = self.rewards.step + self.rewards.motion * cost + self.rewards.blocked * blocked
         reward[go] = (value - self._potential - paid)[go]
         self._potential[go] = value[go]
-        if stops.size:
-            self._potential[stops] = self._values(initial=True)[stops]
         self._elapsed[go] += 1
         truncated = go & (self._elapsed >= self._limit)
         terminated = stop.copy()
-        if not (stops.size or truncated.any()):
-            return self._observation(), reward, terminated, truncated, self._info()
-        self._autoreset = truncated.copy()
-        if truncated.any():
-            obs, _, _, _, info = self._reset_ended(reward, terminated, truncated)
-            final_obs, final_info = info["final_obs"], info["final_info"]
-        else:
-            obs, info = self._observation(), self._info()
-            final_obs = {k: np.zeros_like(v) for k, v in obs.items()}
-            final_info = {k: np.copy(v) for k, v in info.items()}
+        obs, info = self._observation(), self._info()
+        if not (stops.size or cut):
+            return obs, reward, terminated, truncated, info
+        ended = terminated | truncated
+        # Gymnasium's SAME_STEP layout: the ended rows' last observation and info in
+        # final_obs and final_info (masked by _final_obs/_final_info; the other rows of
+        # final_obs are zeros), the new episodes' first in obs and info.
+        final_obs = {k: np.zeros_like(v) for k, v in obs.items()}
+        final_info = {k: np.copy(v) for k, v in info.items()}
         if stops.size:
             for key, value_ in stop_obs.items():
                 final_obs[key][stops] = value_
-            for key in final_info:
-                final_info[key][stops] = stop_info[key][stops]
-        info["final_obs"], info["_final_obs"] = final_obs, terminated | truncated
-        info["final_info"], info["_final_info"] = final_info, terminated | truncated
-        return obs, reward, terminated, truncated, info
-
-    def _reset_ended(
-        self,
-        reward: NDArray[np.float64],
-        terminated: NDArray[np.bool_],
-        truncated: NDArray[np.bool_],
-    ) -> VectorStep:
-        """SAME_STEP: the ended sub-envs start anew inside this step (Gymnasium's layout).
-
-        Their last observation and info go to ``info["final_obs"]`` and
-        ``info["final_info"]`` (dicts of batched arrays, ``_final_obs``/``_final_info``
-        masking the ended rows); the returned observation and info of those rows are the
-        new episode's first. Each new episode continues its sub-env's generator, as the
-        NEXT_STEP reset does.
-        """
-        ended = np.flatnonzero(self._autoreset)
-        mask = self._autoreset.copy()
-        final_obs, final_info = self._observation(), self._info()
-        for i in ended.tolist():
-            self._begin(i, {})
-        self._acquire_and_fuse(ended)
-        self._score()
-        self._potential[ended] = self._values(initial=True)[ended]
+            for key, value_ in stop_info.items():
+                final_info[key][stops] = value_
+        if cut:
+            rows = np.array(cut, dtype=np.int64)
+            for key, value_ in obs.items():
+                final_obs[key][rows] = value_[rows]
+            for i, draw in zip(cut, draws, strict=True):
+                self._begin(i, draw)
+            self._fuse(rows, detections[n:])
+            self._score(rows)
+            for key, value_ in self._observation(rows).items():
+                obs[key][rows] = value_
+            for key, value_ in self._info(rows).items():
+                info[key][rows] = value_
+        starting = np.flatnonzero(ended)
+        self._potential[starting] = self._values(initial=True)[starting]
         self._autoreset[:] = False
-        info = self._info()
-        info["final_obs"], info["_final_obs"] = final_obs, mask
-        info["final_info"], info["_final_info"] = final_info, mask.copy()
-        # Only the ended rows changed: their first observation replaces their last.
-        obs = {k: v.copy() for k, v in final_obs.items()}
-        for key, value in self._observation(ended).items():
-            obs[key][ended] = value
+        info["final_obs"], info["_final_obs"] = final_obs, ended
+        info["final_info"], info["_final_info"] = final_info, ended.copy()
         return obs, reward, terminated, truncated, info
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -347,9 +362,13 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
             env.close()
 
     # ------------------------------------------------------------------ per sub-env
-    def _begin(self, i: int, options: dict[str, Any]) -> None:
+    def _begin(self, i: int, options: dict[str, Any] | EpisodeDraw) -> None:
+        """Start sub-env ``i``'s episode: drawn with ``options``, or the one already drawn."""
         env = self.envs[i]
-        env.begin_episode(options)
+        if isinstance(options, EpisodeDraw):
+            env.start_episode(options)
+        else:
+            env.begin_episode(options)
         self._grow(len(env.scene), len(env._walls))
         self._load_truth(i)
         self.log_odds[i] = 0.0
@@ -361,24 +380,45 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
     def _acquire_and_fuse(self, idx: NDArray[np.int64]) -> None:
         if idx.size == 0:
             return
-        envs = [self.envs[i] for i in idx]
+        self._fuse(idx, self._detect([self._capture(self.envs[i]) for i in idx.tolist()]))
+
+    @staticmethod
+    def _capture(env: ActiveMappingEnv) -> _Capture:
+        """Sub-env ``env``'s next capture: at its true pose, noise from its generator."""
+        return _Capture(env.backend.simulator, env.scene, env.true_pose, env.np_random)  # type: ignore[attr-defined]
+
+    def _detect(self, captures: list[_Capture]) -> list[NDArray[np.float64]]:
+        """Simulate, solve and locate the captures: each one's detections (bar frame)."""
         # One acquire_batch per simulator: every sub-env shares the nominal one unless it
         # draws its own rig and air (domain randomisation).
         groups: dict[int, list[int]] = {}
-        for j, env in enumerate(envs):
-            groups.setdefault(id(env.backend.simulator), []).append(j)
-        x = np.empty((len(idx), self._samples.size))  # type: ignore[union-attr]
-        for members in groups.values():
-            sim = envs[members[0]].backend.simulator
-            x[members] = sim.acquire_batch(
-                [envs[j].scene for j in members],
-                [envs[j].true_pose for j in members],
-                [envs[j].np_random for j in members],
+        for j, c in enumerate(captures):
+            groups.setdefault(id(c.simulator), []).append(j)
+        x: NDArray[np.float64]
+        if len(groups) == 1:
+            x = captures[0].simulator.acquire_batch(
+                [c.scene for c in captures],
+                [c.pose for c in captures],
+                [c.noise for c in captures],
                 self._samples,
             )
+        else:
+            size = len(self._samples)  # type: ignore[arg-type]
+            x = np.empty((len(captures), size), dtype=np.float64)
+            for members in groups.values():
+                x[members] = captures[members[0]].simulator.acquire_batch(
+                    [captures[j].scene for j in members],
+                    [captures[j].pose for j in members],
+                    [captures[j].noise for j in members],
+                    self._samples,
+                )
         rec = self._solve(self._measure.from_samples(x).T)
         supports = rec.support if isinstance(rec.support, list) else [rec.support]
-        detections = [self._roi_centers[np.sort(np.asarray(sp, dtype=np.int64))] for sp in supports]
+        return [self._roi_centers[np.sort(np.asarray(sp, dtype=np.int64))] for sp in supports]
+
+    def _fuse(self, idx: NDArray[np.int64], detections: list[NDArray[np.float64]]) -> None:
+        """Fuse each sub-env of ``idx``'s reading into its map."""
+        envs = [self.envs[i] for i in idx.tolist()]
         # As ActiveMappingEnv._fuse: align with earlier readings first, with noisy odometry.
         for env, det in zip(envs, detections, strict=True):
             env.pose = env.aligned(env.pose, det)
@@ -395,17 +435,31 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
             self._obstacle_radius,
         )
 
-    def _score(self) -> None:
-        self._resolved, self._fps, self._nblobs = score_batch(
-            self.log_odds,
+    def _score(self, rows: NDArray[np.int64] | None = None) -> None:
+        """Score every map, or those of ``rows`` (each map's score is its own)."""
+        if rows is None:
+            self._resolved, self._fps, self._nblobs = score_batch(
+                self.log_odds,
+                self.world,
+                self._fusion.occupied,
+                self._poles,
+                self._counts,
+                self._walls,
+                self._wall_counts,
+                self._tolerance,
+            )
+            return
+        resolved, fps, nblobs = score_batch(
+            self.log_odds[rows],
             self.world,
             self._fusion.occupied,
-            self._poles,
-            self._counts,
-            self._walls,
-            self._wall_counts,
+            self._poles[rows],
+            self._counts[rows],
+            self._walls[rows],
+            self._wall_counts[rows],
             self._tolerance,
         )
+        self._resolved[rows], self._fps[rows], self._nblobs[rows] = resolved, fps, nblobs
 
     def _values(self, initial: bool = False) -> NDArray[np.float64]:
         cfg = self.rewards
@@ -450,24 +504,43 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         ).astype(np.float32)
         return {"occupancy": occupancy, "observed": observed, "pose": pose}
 
-    def _info(self) -> dict[str, Any]:
-        """The single env's info, batched as SyncVectorEnv batches it (``_key`` masks)."""
-        n = self.num_envs
-        res = self._resolved & self._valid
+    def _info(self, rows: NDArray[np.int64] | None = None) -> dict[str, Any]:
+        """The single env's info, batched as SyncVectorEnv batches it (``_key`` masks).
+
+        ``rows``: of those sub-envs only, in that order.
+        """
+        if rows is None:
+            envs, resolved, valid, shadowed = self.envs, self._resolved, self._valid, self._shadowed
+            nblobs, counts, fps = self._nblobs.copy(), self._counts.copy(), self._fps.copy()
+        else:
+            envs = [self.envs[i] for i in rows.tolist()]
+            resolved, valid, shadowed = (
+                self._resolved[rows],
+                self._valid[rows],
+                self._shadowed[rows],
+            )
+            nblobs, counts, fps = self._nblobs[rows], self._counts[rows], self._fps[rows]
+        n = len(envs)
+        res = resolved & valid
         n_res = res.sum(axis=1)
+        # Pose.as_array of each sub-env, stacked: the same float64 (x, y, heading) rows.
+        pose = np.array([(e.pose.x, e.pose.y, e.pose.heading) for e in envs]).reshape(n, 3)
+        true_pose = np.array(
+            [(e.true_pose.x, e.true_pose.y, e.true_pose.heading) for e in envs]
+        ).reshape(n, 3)
         info: dict[str, Any] = {
-            "moves": np.array([e._moves for e in self.envs], dtype=np.int64),
-            "path_length": np.array([e._path for e in self.envs]),
-            "blocked": np.array([e._blocked for e in self.envs], dtype=bool),
-            "pose": np.array([e.pose.as_array() for e in self.envs]),
-            "blobs": self._nblobs.copy(),
-            "n_poles": self._counts.copy(),
+            "moves": np.array([e._moves for e in envs], dtype=np.int64),
+            "path_length": np.array([e._path for e in envs], dtype=np.float64),
+            "blocked": np.array([e._blocked for e in envs], dtype=bool),
+            "pose": pose,
+            "blobs": nblobs,
+            "n_poles": counts,
             "poles_resolved": n_res,
-            "shadowed_at_start": self._shadowed.sum(axis=1),
-            "shadowed_resolved": (res & self._shadowed).sum(axis=1),
-            "false_positives": self._fps.copy(),
-            "exact_map": (n_res == self._counts) & (self._fps == 0),
-            "true_pose": np.array([e.true_pose.as_array() for e in self.envs]),
+            "shadowed_at_start": shadowed.sum(axis=1),
+            "shadowed_resolved": (res & shadowed).sum(axis=1),
+            "false_positives": fps,
+            "exact_map": (n_res == counts) & (fps == 0),
+            "true_pose": true_pose,
         }
         mask = np.ones(n, dtype=bool)
         for key in list(info):

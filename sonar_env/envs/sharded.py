@@ -13,7 +13,7 @@ import itertools
 import multiprocessing as mp
 import traceback
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -70,7 +70,7 @@ def _worker(conn: Connection, num_envs: int, kwargs: dict[str, Any], batched: An
                 break
             try:
                 if command == "step":
-                    answer: Any = env.step(data)
+                    answer: Any = _pack_final_obs(env.step(data))
                 elif command == "reset":
                     answer = env.reset(**data)
                 else:
@@ -102,7 +102,9 @@ class ShardedVectorEnv(VectorEnv):
     infos bit for bit, the optional ``image`` to float32 rounding (the batched solve's
     BLAS products round by batch size; a support could differ only on a near tie, as
     between the batched env and a ``SyncVectorEnv``). Spaces, autoreset (``NEXT_STEP``)
-    and arguments are the batched env's; ``workers`` must not exceed ``num_envs``.
+    and arguments are the batched env's; ``workers`` must not exceed ``num_envs``. A
+    SAME_STEP ``final_obs`` holds zeros in the rows ``_final_obs`` masks out (each shard
+    sends its ended rows alone), as the batched v1 env writes it.
 
     ``batched`` is the class of a shard: v0's
     :class:`~sonar_env.envs.batched.BatchedSonarMappingEnv` by default, v1's
@@ -248,7 +250,7 @@ class ShardedVectorEnv(VectorEnv):
                 ) from None
         try:
             local: Any = (
-                self._local.step(requests[0])
+                _pack_final_obs(self._local.step(requests[0]))
                 if command == "step"
                 else self._local.reset(**requests[0])
             )
@@ -280,11 +282,40 @@ class ShardedVectorEnv(VectorEnv):
         return [payload for _, payload in answers]
 
 
+class _Rows(NamedTuple):
+    """Some rows of a shard's per-sub-env array; its other rows are zeros."""
+
+    rows: NDArray[np.intp]
+    values: NDArray[Any]
+
+
+def _pack_final_obs(answer: VectorStep) -> VectorStep:
+    """A shard's step answer with only the ended rows of ``info["final_obs"]``.
+
+    A SAME_STEP ``final_obs`` is as large as the observation and holds zeros but in the
+    rows ``_final_obs`` masks in (the batched v1 env writes it so), a few per step: sending
+    those rows alone halves what goes through a worker's pipe, and :func:`_concat` then
+    copies those rows alone into the zeros of the whole batch's ``final_obs``.
+    """
+    info = answer[4]
+    if "final_obs" not in info or "_final_obs" not in info:
+        return answer
+    rows = np.flatnonzero(info["_final_obs"])
+
+    def pack(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {k: pack(v) for k, v in value.items()}
+        return _Rows(rows, np.asarray(value)[rows])
+
+    return (*answer[:4], {**info, "final_obs": pack(info["final_obs"])})
+
+
 def _concat(parts: list[dict[str, Any]], sizes: list[int]) -> dict[str, Any]:
     """Concatenate the shards' dicts of per-sub-env arrays along the sub-env axis.
 
     A key that only some shards returned (a SAME_STEP ``final_obs``, nested dicts
-    included) is filled with zeros for the others, whose ``_key`` mask is then False.
+    included) is filled with zeros for the others, whose ``_key`` mask is then False; so
+    are the rows a shard sent as :class:`_Rows` did not name.
     """
     keys = list(dict.fromkeys(k for p in parts for k in p))
     out: dict[str, Any] = {}
@@ -293,6 +324,9 @@ def _concat(parts: list[dict[str, Any]], sizes: list[int]) -> dict[str, Any]:
         if isinstance(template, dict):
             out[key] = _concat([p.get(key, {}) for p in parts], sizes)
             continue
+        if any(isinstance(p.get(key), _Rows) for p in parts):
+            out[key] = _scatter([p.get(key) for p in parts], sizes)
+            continue
         template = np.asarray(template)
         out[key] = np.concatenate(
             [
@@ -300,4 +334,20 @@ def _concat(parts: list[dict[str, Any]], sizes: list[int]) -> dict[str, Any]:
                 for p, n in zip(parts, sizes, strict=True)
             ]
         )
+    return out
+
+
+def _scatter(parts: list[Any], sizes: list[int]) -> NDArray[Any]:
+    """The shards' arrays, whole or as :class:`_Rows` (None: all zeros), in one array."""
+    template = next(
+        p.values if isinstance(p, _Rows) else np.asarray(p) for p in parts if p is not None
+    )
+    out = np.zeros((sum(sizes), *template.shape[1:]), dtype=template.dtype)
+    lo = 0
+    for part, n in zip(parts, sizes, strict=True):
+        if isinstance(part, _Rows):
+            out[lo + part.rows] = part.values
+        elif part is not None:
+            out[lo : lo + n] = part
+        lo += n
     return out
