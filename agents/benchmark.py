@@ -266,6 +266,7 @@ def plot_learning_curves(out: dict[str, Any], path: Path) -> bool:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     from agents.policies_v1 import POLICY_DIR
 
@@ -277,10 +278,14 @@ def plot_learning_curves(out: dict[str, Any], path: Path) -> bool:
         points = json.loads((POLICY_DIR / f"ppo_{task}.curve.json").read_text())
         t = [p["timesteps"] for p in points]
         ax.plot(t, [p["exact_map_rate"] for p in points], color="k", label="PPO (train episodes)")
+        second = [p["timesteps"] for p in points if p.get("stage", 1) > 1]
+        if second:  # a model trained in stages: where the last one (other settings) began
+            ax.axvline(second[0], color="0.5", lw=0.8, ls=":", label="last stage starts")
         for i, (name, r) in enumerate(out["results"][task].items()):
             if name.startswith("ppo"):
                 continue
             ax.axhline(r["exact_map_rate"], color=f"C{i}", ls="--", lw=1, label=f"{name} (test)")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:.0f}k"))
         ax.set_xlabel("PPO timesteps (after behaviour cloning)")
         ax.set_ylabel("exact-map rate")
         ax.set_ylim(0, 1)
