@@ -336,7 +336,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policies",
         default=",".join(DEFAULT_POLICIES),
-        help="comma-separated policies or .zip paths (default: %(default)s)",
+        help="comma-separated policies or .zip paths; `expert` adds the privileged ceiling "
+        "(default: %(default)s)",
     )
     parser.add_argument(
         "--episodes",

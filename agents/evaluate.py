@@ -60,6 +60,8 @@ def make_policy(name: str) -> Policy:
     if name in BASELINES:
         return BASELINES[name]()
     path = SHIPPED_PPO if name == "ppo" else Path(name)
+    if not path.exists() and name in ("openloop", "ppo_infogain", "expert"):
+        raise ValueError(f"--policy {name} is a SonarMapping-v1 policy: add --env v1")
     if not path.exists():
         raise ValueError(
             f"--policy {name!r} is neither a baseline ({', '.join(BASELINES)}, ppo) "
@@ -171,7 +173,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policy",
         required=True,
-        help="static, random, heuristic, nbv, ppo (the shipped model) or a model path (required)",
+        help="static, random, heuristic, nbv, openloop, ppo (the shipped model), ppo_infogain, "
+        "expert (v1: the privileged ceiling, simulator only) or a model path (required)",
     )
     parser.add_argument(
         "--episodes", type=int, default=200, help="episodes to run (default: %(default)s)"

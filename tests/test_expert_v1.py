@@ -66,3 +66,11 @@ def test_expert_refuses_a_backend_without_ground_truth(tmp_path):
     with pytest.raises(ValueError, match="simulator only"):
         kwargs = {"backend": ReplayBackend(path), "reward": "infogain"}
         run_episodes_v1("expert", "cluster", [0], env_kwargs=kwargs)
+
+
+def test_v0_evaluate_points_v1_policies_to_env_v1():
+    from agents.evaluate import make_policy
+
+    for name in ("expert", "openloop", "ppo_infogain"):
+        with pytest.raises(ValueError, match="add --env v1"):
+            make_policy(name)
