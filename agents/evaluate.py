@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.baselines import BASELINES, Policy
-from agents.rollouts import report
+from agents.rollouts import backend_kwargs, report
 from agents.seeding import episode_seeds
 from sonar_env.blas import single_thread_blas
 from sonar_env.envs import ENV_ID, register_envs
@@ -211,14 +211,8 @@ def run(args: argparse.Namespace) -> int:
 
         return run_v1(args)
     env_kwargs: dict[str, Any] = {"difficulty": args.difficulty}
-    reset_options = None
-    if args.backend.startswith("replay:"):
-        from sonar_env.backends.replay import replay_env_kwargs
-
-        replay_kwargs, reset_options = replay_env_kwargs(args.backend[len("replay:") :])
-        env_kwargs.update(replay_kwargs)
-    elif args.backend != "sim":
-        raise ValueError(f"--backend must be 'sim' or 'replay:RUN.h5', got {args.backend!r}")
+    backend, reset_options = backend_kwargs(args.backend)
+    env_kwargs.update(backend)
     out = evaluate(args.policy, args.episodes, args.seed, env_kwargs, reset_options=reset_options)
     report(out, args.json)
     return 0

@@ -10,7 +10,13 @@ import argparse
 from dataclasses import asdict
 from typing import Any
 
-from agents.rollouts import parse_pose_noise, report, run_episodes_v1, summarise_v1
+from agents.rollouts import (
+    backend_kwargs,
+    parse_pose_noise,
+    report,
+    run_episodes_v1,
+    summarise_v1,
+)
 from agents.seeding import episode_seeds
 
 
@@ -89,14 +95,8 @@ def run_v1(args: argparse.Namespace) -> int:
     noise = parse_pose_noise(args.pose_noise)
     if noise is not None:
         kwargs["pose_noise"] = noise
-    reset_options = None
-    if args.backend.startswith("replay:"):
-        from sonar_env.backends.replay import replay_env_kwargs
-
-        replay_kwargs, reset_options = replay_env_kwargs(args.backend[len("replay:") :])
-        kwargs.update(replay_kwargs)
-    elif args.backend != "sim":
-        raise ValueError(f"--backend must be 'sim' or 'replay:RUN.h5', got {args.backend!r}")
+    backend, reset_options = backend_kwargs(args.backend)
+    kwargs.update(backend)
     out = evaluate_v1(
         args.policy, args.task, args.split, args.episodes, args.seed, kwargs, reset_options
     )

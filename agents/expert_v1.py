@@ -64,14 +64,11 @@ class PrivilegedExpertV1:
     def __init__(self, margin: float = 0.01) -> None:
         self.margin = margin
         self._views: list[list[float]] = []
-        self._episode: object | None = None
         self._last: Pose | None = None
 
     def act(self, env: Any) -> int:
         """The next action for ``env`` (the unwrapped single env, mid-episode)."""
-        if env._steps == 0 or self._episode is not env.scene:
-            # A new episode: forget the directions used.
-            self._episode = env.scene
+        if env._steps == 0:  # a new episode: forget the directions used
             self._views = [[] for _ in env.scene.cylinders]
             self._last = None
         score = env._score()

@@ -31,6 +31,41 @@ class EpisodeV1:
     reward: float
     actions: list[int] = field(default_factory=list)
 
+    @classmethod
+    def from_info(
+        cls, seed: int, info: dict[str, Any], reward: float, actions: list[int]
+    ) -> EpisodeV1:
+        """The episode ending with ``info`` (the last step's), its return and its actions."""
+        return cls(
+            int(seed),
+            int(info["n_poles"]),
+            int(info["poles_resolved"]),
+            int(info["shadowed_at_start"]),
+            int(info["shadowed_resolved"]),
+            int(info["false_positives"]),
+            bool(info["exact_map"]),
+            int(info["moves"]),
+            float(info["path_length"]),
+            len(actions),
+            reward,
+            actions,
+        )
+
+
+def backend_kwargs(spec: str) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """``--backend``'s env keywords and reset options: ``sim``, or ``replay:RUN.h5``.
+
+    Raises:
+        ValueError: On any other text.
+    """
+    if spec.startswith("replay:"):
+        from sonar_env.backends.replay import replay_env_kwargs
+
+        return replay_env_kwargs(spec[len("replay:") :])
+    if spec != "sim":
+        raise ValueError(f"--backend must be 'sim' or 'replay:RUN.h5', got {spec!r}")
+    return {}, None
+
 
 def parse_pose_noise(text: str | None) -> tuple[float, float] | None:
     """``"METRES,DEGREES"`` as a tuple (None stays None).
@@ -106,22 +141,7 @@ def run_episodes_v1(
                 total += float(r)
                 if term or trunc:
                     break
-            out.append(
-                EpisodeV1(
-                    int(s),
-                    int(info["n_poles"]),
-                    int(info["poles_resolved"]),
-                    int(info["shadowed_at_start"]),
-                    int(info["shadowed_resolved"]),
-                    int(info["false_positives"]),
-                    bool(info["exact_map"]),
-                    int(info["moves"]),
-                    float(info["path_length"]),
-                    len(actions),
-                    total,
-                    actions,
-                )
-            )
+            out.append(EpisodeV1.from_info(s, info, total, actions))
     finally:
         env.close()
     return out

@@ -229,20 +229,7 @@ def compare(policy_name: str, task: str, split: str, episodes: int, seed: int) -
                     break
             sim += info.get("sim_time", 0.0)
             error.append(float(np.hypot(*(info["pose"][:2] - info["true_pose"][:2]))))
-            keys = ("n_poles", "poles_resolved", "shadowed_at_start", "shadowed_resolved")
-            eps.append(
-                EpisodeV1(
-                    int(s),
-                    *(int(info[k]) for k in keys),
-                    int(info["false_positives"]),
-                    bool(info["exact_map"]),
-                    int(info["moves"]),
-                    float(info["path_length"]),
-                    len(actions),
-                    total,
-                    actions,
-                )
-            )
+            eps.append(EpisodeV1.from_info(s, info, total, actions))
         env.close()
         m = summarise_v1(eps, seed)
         print(

@@ -35,6 +35,7 @@ from sonar_env import matching
 from sonar_env.acoustics import Medium, Rig
 from sonar_env.backends.base import Acquisition
 from sonar_env.backends.simulated import SimulatedBackend
+from sonar_env.envs.sonar_mapping import GEOMETRIES
 from sonar_env.geometry import Pose, wrap_angle
 from sonar_env.mapping import OccupancyMap, WorldGrid
 from sonar_env.scene import Cylinder, Scene, Wall
@@ -56,12 +57,13 @@ _PLANE = int(mujoco.mjtGeom.mjGEOM_PLANE)
 _VERTICAL = math.cos(math.radians(10.0))
 #: Cell size of the map built over a model's floor (the v1 observation's 2.5 cm), metres.
 MAP_RESOLUTION = 0.025
-#: The sensor's default field of view: 18 x 18 cells of 1.25 cm centred 0.60 m ahead (0.49
-#: to 0.71 m ahead, +-11 cm), v0's ROI. Its range gate is 344 samples of each channel's 1024
-#: (the third of BRIEF section 6), so the board delivers 7.1 readings a second at 921,600
-#: baud. The v1 field of view (``roi=V1_ROI``, 0.375 to 0.825 m) runs its gate to the end
-#: of the record, 600 samples: 4.4 readings a second. Depth of field costs rate on the wire.
-DEFAULT_ROI = RoiGrid(18, 18, 0.0125, (0.60, 0.0))
+#: The sensor's default field of view, v0's ROI (the "arena" geometry of SonarMapping-v0):
+#: 18 x 18 cells of 1.25 cm centred 0.60 m ahead (0.49 to 0.71 m ahead, +-11 cm). Its
+#: range gate is 344 samples of each channel's 1024 (the third of BRIEF section 6), so the
+#: board delivers 7.1 readings a second at 921,600 baud. The v1 field of view
+#: (``roi=V1_ROI``, 0.375 to 0.825 m) runs its gate to the end of the record, 600 samples:
+#: 4.4 readings a second. Depth of field costs rate on the wire.
+DEFAULT_ROI: RoiGrid = GEOMETRIES["arena"].roi
 
 
 @dataclass(frozen=True)
