@@ -13,12 +13,21 @@ It works on points, below the map's 2.5 cm cell. A correlative search over the o
 grid (Olson 2009, "Real-time correlative scan matching") was tried first and held only
 the cell's precision: with 1 cm / 2 deg odometry noise and an orbit plan over 40 scenes,
 0.60 exact maps against 0.63 with points, and 0.15 without alignment.
+
+The prior is wider than the odometry's own error per move, and widens with the moves made
+since the pose was last corrected (``moves``): it is centred on the previous *estimate*
+composed with the commanded motion, so its error is that estimate's error plus the
+random walk of every move since (std growing as the square root of the moves). A prior at
+the odometry's nominal 1 cm / 2 deg pulls a wrongly placed reading towards the wrong
+pole: on 200 recorded cluster/test episodes of the shipped PPO, the widened prior resolves
+0.82 of shadowed poles against 0.75, with 0.86 for the best any estimator could do after
+the first sighting (docs/agents.md, "Pose noise").
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,17 +50,22 @@ class PointAlignmentConfig:
         sigma_heading: Prior std of its heading error per move, radians.
         iterations: Gauss-Newton steps (pairs are re-found after each).
         min_pairs: Readings with fewer paired detections keep the odometry pose.
+        max_search_xy: The translation search's half-width once widened for several moves
+            since the last correction, at most, metres.
+        max_search_heading: The heading search's half-width so widened, at most, radians.
     """
 
-    search_xy: float = 0.02
-    search_heading: float = math.radians(8.0)
-    search_sigma: float = 0.015
+    search_xy: float = 0.03
+    search_heading: float = math.radians(12.0)
+    search_sigma: float = 0.02
     gate: float = 0.03
     sigma_point: float = 0.008
-    sigma_xy: float = 0.015
-    sigma_heading: float = math.radians(3.0)
+    sigma_xy: float = 0.02
+    sigma_heading: float = math.radians(5.0)
     iterations: int = 6
     min_pairs: int = 1
+    max_search_xy: float = 0.05
+    max_search_heading: float = math.radians(20.0)
 
     def __post_init__(self) -> None:
         for name in (
@@ -62,6 +76,8 @@ class PointAlignmentConfig:
             "sigma_point",
             "sigma_xy",
             "sigma_heading",
+            "max_search_xy",
+            "max_search_heading",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(
@@ -70,12 +86,33 @@ class PointAlignmentConfig:
         if self.iterations < 1 or self.min_pairs < 1:
             raise ValueError("PointAlignmentConfig.iterations and min_pairs must be >= 1")
 
+    def widened(self, moves: int) -> PointAlignmentConfig:
+        """The config for a reading ``moves`` moves after the pose was last corrected.
+
+        The prior's stds grow as ``sqrt(moves)`` (a random walk), and the search window
+        with them up to ``max_search_xy`` and ``max_search_heading``; one move or fewer
+        is the config itself.
+        """
+        if moves <= 1:
+            return self
+        f = math.sqrt(moves)
+        return replace(
+            self,
+            sigma_xy=self.sigma_xy * f,
+            sigma_heading=self.sigma_heading * f,
+            search_xy=max(self.search_xy, min(self.search_xy * f, self.max_search_xy)),
+            search_heading=max(
+                self.search_heading, min(self.search_heading * f, self.max_search_heading)
+            ),
+        )
+
 
 def align_points(
     pose: Pose,
     detections: NDArray[np.float64],
     points: NDArray[np.float64],
     config: PointAlignmentConfig | None = None,
+    moves: int = 1,
 ) -> Pose:
     """The pose that best lays ``detections`` over earlier detections ``points``.
 
@@ -84,11 +121,13 @@ def align_points(
         detections: The reading's detections in the bar frame, shape (k, 2).
         points: World positions of earlier detections, shape (m, 2).
         config: Gate, prior and iterations.
+        moves: Moves since the pose was last corrected (``PointAlignmentConfig.widened``).
 
     Returns:
-        The corrected pose; ``pose`` itself when too few detections pair with a point.
+        The corrected pose; ``pose`` itself (the same object) when too few detections pair
+        with a point.
     """
-    c = config or PointAlignmentConfig()
+    c = (config or PointAlignmentConfig()).widened(moves)
     d = np.ascontiguousarray(detections, dtype=np.float64).reshape(-1, 2)
     q = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
     if len(d) == 0 or len(q) == 0:

@@ -393,6 +393,29 @@ def test_point_alignment_recovers_a_perturbed_pose() -> None:
         )
 
 
+def test_alignment_prior_widens_with_the_moves_since_a_correction() -> None:
+    base = PointAlignmentConfig()
+    assert base.widened(0) is base and base.widened(1) is base
+    four = base.widened(4)
+    assert four.sigma_xy == 2 * base.sigma_xy and four.sigma_heading == 2 * base.sigma_heading
+    assert four.search_heading == base.max_search_heading  # 24 deg capped at 20
+    assert base.search_xy < four.search_xy <= base.max_search_xy
+    # A reading far off after several unaligned moves is found only by the widened search.
+    truth = Pose(1.0, 1.0, 0.3)
+    bar = np.array([[0.60, 0.02], [0.66, -0.07], [0.55, 0.09], [0.72, 0.05]])
+    world = truth.to_world(bar)
+    odo = Pose(truth.x + 0.03, truth.y - 0.02, truth.heading + math.radians(18.0))
+    far = np.abs(align_points(odo, bar, world, moves=1).to_world(bar) - world).max()
+    near = np.abs(align_points(odo, bar, world, moves=6).to_world(bar) - world).max()
+    assert near < 0.005 < far
+
+
+def test_alignment_keeps_the_pose_object_when_nothing_pairs() -> None:
+    pose = Pose(1.0, 1.0, 0.0)
+    assert align_points(pose, np.zeros((0, 2)), np.ones((3, 2))) is pose
+    assert align_points(pose, np.array([[0.6, 0.0]]), np.array([[5.0, 5.0]])) is pose
+
+
 def test_odometry_noise_does_not_collapse_mapping() -> None:
     # The same scenes and plan under 1 cm / 2 deg odometry noise, with and without alignment.
     plan = [ActionV1.ORBIT_LEFT_MID] * 3 + [ActionV1.ORBIT_RIGHT_MID] * 6

@@ -359,6 +359,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         self.shadowed_at_start = np.zeros(0, dtype=bool)
         self._walls = np.zeros((0, 4))
         self._points = np.zeros((0, 2))  # world points of the episode's detections
+        self._corrected_at = 0
         self._match: MatchScore | None = None
         self._potential = 0.0
         self._moves = 0
@@ -491,6 +492,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         self._points = np.zeros((0, 2))
         self._match = None
         self._moves, self._path, self._steps = 0, 0.0, 0
+        self._corrected_at = 0  # the move count when the pose was last corrected
         self._blocked = False
         self._done = False
         self._last_reward = 0.0
@@ -636,7 +638,11 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         points of every earlier detection (``sonar_env.alignment.align_points``).
         """
         if self.pose_noise_episode != (0.0, 0.0) and self._moves > 0:
-            pose = align_points(pose, detections, self._points, self.alignment)
+            # The prior widens with every move since the pose was last corrected.
+            moved = self._moves - self._corrected_at
+            aligned = align_points(pose, detections, self._points, self.alignment, moved)
+            if aligned is not pose:
+                pose, self._corrected_at = aligned, self._moves
         if len(detections):
             self._points = np.concatenate([self._points, pose.to_world(detections)])
         return pose
