@@ -14,14 +14,18 @@ grid (Olson 2009, "Real-time correlative scan matching") was tried first and hel
 the cell's precision: with 1 cm / 2 deg odometry noise and an orbit plan over 40 scenes,
 0.60 exact maps against 0.63 with points, and 0.15 without alignment.
 
-The prior is wider than the odometry's own error per move, and widens with the moves made
-since the pose was last corrected (``moves``): it is centred on the previous *estimate*
-composed with the commanded motion, so its error is that estimate's error plus the
-random walk of every move since (std growing as the square root of the moves). A prior at
-the odometry's nominal 1 cm / 2 deg pulls a wrongly placed reading towards the wrong
-pole: on 200 recorded cluster/test episodes of the shipped PPO, the widened prior resolves
-0.82 of shadowed poles against 0.75, with 0.86 for the best any estimator could do after
-the first sighting (docs/agents.md, "Pose noise").
+The prior and the search window follow the odometry's own error per move
+(:meth:`PointAlignmentConfig.for_odometry`: the defaults are for 1 cm / 2 deg, and scale
+with the robot's odometry spec), wider than it, and widen with the moves made since the
+pose was last corrected (``moves``). The prior is centred on the previous *estimate*
+composed with the commanded motion, so its error is that estimate's error plus the random
+walk of every move since (std growing as the square root of the moves). A fixed prior is
+too narrow for noisy odometry and too wide for good odometry, where a wide search pairs a
+reading with the wrong pole of a cluster. Against the fixed prior it replaced (1.5 cm /
+3 deg a move, a window of 2 cm / 8 deg), the shipped PPO's exact maps on the cluster test
+split, whose odometry noise is drawn per episode, went from 0.700 to 0.737 (300 episodes,
+seed 4242); at 1 cm / 2 deg, replayed on the same episodes
+(``examples/pose_noise_ceiling.py``), shadowed poles resolved went from 0.735 to 0.752.
 """
 
 from __future__ import annotations
@@ -53,6 +57,11 @@ class PointAlignmentConfig:
         max_search_xy: The translation search's half-width once widened for several moves
             since the last correction, at most, metres.
         max_search_heading: The heading search's half-width so widened, at most, radians.
+        odometry_xy: The odometry translation error per move (std, metres) the fields
+            above are for: :meth:`for_odometry` scales them to another.
+        odometry_heading: The odometry heading error per move (std, radians) they are for.
+        min_scale: :meth:`for_odometry` scales by no less than this (near-exact odometry
+            still gets a window of a few millimetres and tenths of a degree).
     """
 
     search_xy: float = 0.03
@@ -66,6 +75,9 @@ class PointAlignmentConfig:
     min_pairs: int = 1
     max_search_xy: float = 0.05
     max_search_heading: float = math.radians(20.0)
+    odometry_xy: float = 0.01
+    odometry_heading: float = math.radians(2.0)
+    min_scale: float = 0.2
 
     def __post_init__(self) -> None:
         for name in (
@@ -78,6 +90,9 @@ class PointAlignmentConfig:
             "sigma_heading",
             "max_search_xy",
             "max_search_heading",
+            "odometry_xy",
+            "odometry_heading",
+            "min_scale",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(
@@ -85,6 +100,33 @@ class PointAlignmentConfig:
                 )
         if self.iterations < 1 or self.min_pairs < 1:
             raise ValueError("PointAlignmentConfig.iterations and min_pairs must be >= 1")
+
+    def for_odometry(self, sigma_xy: float, sigma_heading: float) -> PointAlignmentConfig:
+        """The config for odometry with these errors per move (std; metres, radians).
+
+        The translation prior, window and cap scale by ``sigma_xy / odometry_xy``, the
+        heading ones by ``sigma_heading / odometry_heading``, each by at least
+        ``min_scale``; the config's own odometry is the config itself.
+        """
+        if sigma_xy < 0 or sigma_heading < 0:
+            raise ValueError(
+                f"odometry errors must be >= 0, got {sigma_xy} m and {sigma_heading} rad"
+            )
+        fx = max(sigma_xy / self.odometry_xy, self.min_scale)
+        fh = max(sigma_heading / self.odometry_heading, self.min_scale)
+        if fx == 1.0 and fh == 1.0:
+            return self
+        return replace(
+            self,
+            search_xy=self.search_xy * fx,
+            sigma_xy=self.sigma_xy * fx,
+            max_search_xy=self.max_search_xy * fx,
+            search_heading=self.search_heading * fh,
+            sigma_heading=self.sigma_heading * fh,
+            max_search_heading=self.max_search_heading * fh,
+            odometry_xy=self.odometry_xy * fx,
+            odometry_heading=self.odometry_heading * fh,
+        )
 
     def widened(self, moves: int) -> PointAlignmentConfig:
         """The config for a reading ``moves`` moves after the pose was last corrected.

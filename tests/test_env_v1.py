@@ -410,6 +410,20 @@ def test_alignment_prior_widens_with_the_moves_since_a_correction() -> None:
     assert near < 0.005 < far
 
 
+def test_alignment_follows_the_odometry_spec() -> None:
+    base = PointAlignmentConfig()
+    assert base.for_odometry(0.01, math.radians(2.0)) is base
+    half = base.for_odometry(0.005, math.radians(1.0))
+    assert math.isclose(half.sigma_xy, base.sigma_xy / 2)
+    assert math.isclose(half.search_heading, base.search_heading / 2)
+    assert half.gate == base.gate and half.sigma_point == base.sigma_point  # the sonar's own
+    exact = base.for_odometry(0.0, 0.0)  # floored: a few millimetres, tenths of a degree
+    assert math.isclose(exact.search_xy, base.search_xy * base.min_scale)
+    assert exact.widened(4).sigma_heading == 2 * exact.sigma_heading
+    with pytest.raises(ValueError, match="odometry errors"):
+        base.for_odometry(-0.01, 0.0)
+
+
 def test_alignment_keeps_the_pose_object_when_nothing_pairs() -> None:
     pose = Pose(1.0, 1.0, 0.0)
     assert align_points(pose, np.zeros((0, 2)), np.ones((3, 2))) is pose

@@ -360,6 +360,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         self._walls = np.zeros((0, 4))
         self._points = np.zeros((0, 2))  # world points of the episode's detections
         self._corrected_at = 0
+        self._alignment = self.alignment
         self._match: MatchScore | None = None
         self._potential = 0.0
         self._moves = 0
@@ -493,6 +494,9 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         self._match = None
         self._moves, self._path, self._steps = 0, 0.0, 0
         self._corrected_at = 0  # the move count when the pose was last corrected
+        # The robot knows its odometry's spec: the alignment's prior and window follow it.
+        sxy, sdeg = self.pose_noise_episode
+        self._alignment = self.alignment.for_odometry(sxy, sdeg * DEG)
         self._blocked = False
         self._done = False
         self._last_reward = 0.0
@@ -640,7 +644,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         if self.pose_noise_episode != (0.0, 0.0) and self._moves > 0:
             # The prior widens with every move since the pose was last corrected.
             moved = self._moves - self._corrected_at
-            aligned = align_points(pose, detections, self._points, self.alignment, moved)
+            aligned = align_points(pose, detections, self._points, self._alignment, moved)
             if aligned is not pose:
                 pose, self._corrected_at = aligned, self._moves
         if len(detections):
