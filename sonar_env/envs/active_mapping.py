@@ -235,8 +235,9 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
       blobs and poles (v0 counted any cell within 3.75 cm); the unresolved penalty charged
       whatever ends the episode (v0 charged it only at its own step limit); a ground-truth
       free reward that pays for looking behind detections; domain randomisation; odometry
-      noise with scan-to-map alignment; ``step()`` after the end raises; info without ground
-      truth on non-simulated backends.
+      noise with scan-to-map alignment, its prior following the odometry's noise (fixed
+      while v1 was developed, before any release); ``step()`` after the end raises; info
+      without ground truth on non-simulated backends.
     * v0: initial version.
     """
 
