@@ -6,13 +6,15 @@ episode's map from the *same* detections at other poses and scores it as the env
 
 * ``env``: the env's own estimate, odometry corrected by scan alignment
   (``sonar_env.alignment``): what the policy mapped with;
-* ``previous``: the alignment as it was before its prior widened with the moves since the
-  last correction (a fixed prior of 1.5 cm / 3 deg a move);
+* ``previous``: the alignment as it was at commit 38a1e12, before its prior followed the
+  odometry and widened with the moves since the last correction: a fixed prior of
+  1.5 cm / 3 deg and a window of 2 cm / 8 deg. Its row is off-policy: the actions were
+  chosen on the current estimator's maps;
 * ``odometry``: dead reckoning alone;
 * ``anchored``: the true poses, moved rigidly by the drift accumulated up to the first
   reading that detects anything. No estimator can correct that drift from the sonar alone
   (nothing was in view), so this is what a perfect SLAM after the first sighting gives;
-* ``true``: the true poses (exact odometry, the same actions).
+* ``true``: the true poses of the same noisy trajectory, known exactly.
 
 The actions are the ones the policy took with the env's estimate, so the rows are paired:
 their differences are the estimator's alone. Add your own estimator to ``ESTIMATORS`` (a
@@ -100,7 +102,7 @@ def anchored(ep: Episode) -> list[Pose]:
     return out
 
 
-#: The alignment before its prior was widened (a fixed prior of 1.5 cm / 3 deg a move).
+#: The alignment before its prior followed the odometry (commit 38a1e12): a fixed prior.
 PREVIOUS = PointAlignmentConfig(
     search_xy=0.02,
     search_heading=math.radians(8.0),
@@ -111,12 +113,17 @@ PREVIOUS = PointAlignmentConfig(
 
 
 def realigned(ep: Episode, config: PointAlignmentConfig = PREVIOUS) -> list[Pose]:
-    """Odometry aligned reading by reading with ``config``, its prior never widened."""
+    """Odometry aligned reading by reading with ``config``, its prior never widened.
+
+    As the env did: every reading after the first move is aligned, a refused move's too.
+    """
     poses = [ep.truth[0]]
     points = [poses[0].to_world(ep.detections[0])]
+    moved = False
     for motion, det in zip(ep.motions[1:], ep.detections[1:], strict=True):
         pose = poses[-1].compose(*motion)
-        if any(motion):
+        moved = moved or any(motion)
+        if moved:
             pose = align_points(pose, det, np.concatenate(points), config)
         poses.append(pose)
         points.append(pose.to_world(det))

@@ -24,8 +24,9 @@ too narrow for noisy odometry and too wide for good odometry, where a wide searc
 reading with the wrong pole of a cluster. Against the fixed prior it replaced (1.5 cm /
 3 deg a move, a window of 2 cm / 8 deg), the shipped PPO's exact maps on the cluster test
 split, whose odometry noise is drawn per episode, went from 0.700 to 0.737 (300 episodes,
-seed 4242); at 1 cm / 2 deg, replayed on the same episodes
-(``examples/pose_noise_ceiling.py``), shadowed poles resolved went from 0.735 to 0.752.
+seed 4242). At 1 cm / 2 deg it is no better: 0.752 of shadowed poles resolved, against
+0.761 for the fixed prior run live and 0.735 replayed on the same actions
+(``examples/pose_noise_ceiling.py``).
 """
 
 from __future__ import annotations
@@ -102,11 +103,22 @@ class PointAlignmentConfig:
             raise ValueError("PointAlignmentConfig.iterations and min_pairs must be >= 1")
 
     def for_odometry(self, sigma_xy: float, sigma_heading: float) -> PointAlignmentConfig:
-        """The config for odometry with these errors per move (std; metres, radians).
+        """The config for odometry with these errors per move.
 
         The translation prior, window and cap scale by ``sigma_xy / odometry_xy``, the
         heading ones by ``sigma_heading / odometry_heading``, each by at least
-        ``min_scale``; the config's own odometry is the config itself.
+        ``min_scale``. Call it on a base config: the result's ``odometry_*`` are the
+        floored errors, so a second call floors again.
+
+        Args:
+            sigma_xy: Translation error per move (std), metres.
+            sigma_heading: Heading error per move (std), radians.
+
+        Returns:
+            The scaled config; ``self`` when the errors are its own ``odometry_*``.
+
+        Raises:
+            ValueError: If an error is negative.
         """
         if sigma_xy < 0 or sigma_heading < 0:
             raise ValueError(
@@ -132,8 +144,13 @@ class PointAlignmentConfig:
         """The config for a reading ``moves`` moves after the pose was last corrected.
 
         The prior's stds grow as ``sqrt(moves)`` (a random walk), and the search window
-        with them up to ``max_search_xy`` and ``max_search_heading``; one move or fewer
-        is the config itself.
+        with them up to ``max_search_xy`` and ``max_search_heading``.
+
+        Args:
+            moves: Moves since the last correction (0 for a reading with no move since).
+
+        Returns:
+            The widened config; ``self`` for one move or fewer.
         """
         if moves <= 1:
             return self
@@ -162,7 +179,7 @@ def align_points(
         pose: The odometry (believed) pose of the reading.
         detections: The reading's detections in the bar frame, shape (k, 2).
         points: World positions of earlier detections, shape (m, 2).
-        config: Gate, prior and iterations.
+        config: Gate, prior and iterations (None: the defaults, for 1 cm / 2 deg a move).
         moves: Moves since the pose was last corrected (``PointAlignmentConfig.widened``).
 
     Returns:

@@ -430,6 +430,43 @@ def test_alignment_keeps_the_pose_object_when_nothing_pairs() -> None:
     assert align_points(pose, np.array([[0.6, 0.0]]), np.array([[5.0, 5.0]])) is pose
 
 
+def test_env_widens_the_prior_per_move_and_scales_it_to_the_episode(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import sonar_env.envs.active_mapping as am
+
+    calls: list[int] = []
+    corrected = {"yes": False}
+
+    def spy(pose, detections, points, config, moves=1):  # type: ignore[no-untyped-def]
+        calls.append(moves)
+        return Pose(pose.x + 1e-4, pose.y, pose.heading) if corrected["yes"] else pose
+
+    monkeypatch.setattr(am, "align_points", spy)
+    env = ActiveMappingEnv(task="cluster", pose_noise=(0.005, 1.0))
+    assert env.alignment.for_odometry(0.005, math.radians(1.0)) is not env.alignment
+    # Nothing pairs: every reading widens the prior by one more move.
+    env.reset(seed=0, options={"scene": Scene([(1.6, 1.0)]), "pose": Pose(1.0, 1.0, 0.0)})
+    assert env._alignment == env.alignment.for_odometry(0.005, math.radians(1.0))
+    for _ in range(4):
+        env.step(ActionV1.TURN_LEFT)
+    assert calls == [1, 2, 3, 4]
+    # A correction starts the count again; ACQUIRE (no move) is aligned with no widening.
+    calls.clear()
+    corrected["yes"] = True
+    env.step(ActionV1.TURN_LEFT)
+    env.step(ActionV1.ACQUIRE)
+    env.step(ActionV1.TURN_LEFT)
+    assert calls == [5, 0, 1]
+    # A new episode starts from scratch.
+    calls.clear()
+    corrected["yes"] = False
+    env.reset(seed=1, options={"scene": Scene([(1.6, 1.0)]), "pose": Pose(1.0, 1.0, 0.0)})
+    env.step(ActionV1.TURN_LEFT)
+    env.step(ActionV1.TURN_LEFT)
+    assert calls == [1, 2]
+
+
 def test_odometry_noise_does_not_collapse_mapping() -> None:
     # The same scenes and plan under 1 cm / 2 deg odometry noise, with and without alignment.
     plan = [ActionV1.ORBIT_LEFT_MID] * 3 + [ActionV1.ORBIT_RIGHT_MID] * 6

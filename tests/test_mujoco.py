@@ -261,6 +261,23 @@ def test_mujoco_env_passes_check_env_and_is_seeded():
         gym.make("sonar_env/SonarMappingMujoco-v1", backend=object())
 
 
+def test_mujoco_env_aligns_its_odometry_with_the_narrowest_prior():
+    _mujoco()
+    import gymnasium as gym
+
+    import sonar_env  # noqa: F401  (registers the envs)
+
+    env = gym.make("sonar_env/SonarMappingMujoco-v1", task="cluster", align_odometry=True)
+    env.reset(seed=3)
+    u = env.unwrapped
+    assert u._alignment == u.alignment.for_odometry(0.0, 0.0)
+    for a in (11, 11, 2):
+        _, _, _, _, info = env.step(a)
+    assert info["pose_error"] < 0.02
+    # The aligned pose is the odometry's new origin: the two agree after each reading.
+    assert u.pose == u.drive.odometry
+
+
 def test_mcap_log_holds_foxglove_messages_that_decode_back():
     mujoco = _mujoco()
     pytest.importorskip("mcap")

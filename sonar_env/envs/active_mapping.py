@@ -225,6 +225,10 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
       task's, and on a board or a recording the same size laid with the start pose (the
       backend's frame origin) 0.3 m in from its -x edge, half-way across.
     * ``fusion``, ``rewards``, ``rig``, ``medium``, ``alignment``: configuration dataclasses.
+      ``alignment`` is for the odometry noise of its ``odometry_xy`` / ``odometry_heading``
+      and is rescaled each episode to that episode's noise (``for_odometry``): the
+      estimator is configured with the odometry's spec, as a robot's would be, and the
+      policy never sees it.
 
     ## Version History
 
@@ -640,17 +644,35 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         """The pose estimate of a reading, and its detections kept for the next alignment.
 
         With exact odometry it is ``pose``; otherwise the reading is aligned with the world
-        points of every earlier detection (``sonar_env.alignment.align_points``).
+        points of every earlier detection (:meth:`align_with_map`).
         """
-        if self.pose_noise_episode != (0.0, 0.0) and self._moves > 0:
-            # The prior widens with every move since the pose was last corrected.
-            moved = self._moves - self._corrected_at
-            aligned = align_points(pose, detections, self._points, self._alignment, moved)
-            if aligned is not pose:
-                pose, self._corrected_at = aligned, self._moves
+        if self.pose_noise_episode != (0.0, 0.0):
+            pose = self.align_with_map(pose, detections)
         if len(detections):
             self._points = np.concatenate([self._points, pose.to_world(detections)])
         return pose
+
+    def align_with_map(self, pose: Pose, detections: NDArray[np.float64]) -> Pose:
+        """``pose`` aligned with the earlier detections (``sonar_env.alignment.align_points``).
+
+        The prior is the episode's alignment config, ``alignment.for_odometry`` of its
+        odometry noise, widened for the moves since the pose was last corrected (a
+        reading before the first move keeps its pose: the start pose is exact).
+
+        Args:
+            pose: The odometry pose of the reading.
+            detections: Its detections in the bar frame, shape (k, 2).
+
+        Returns:
+            The corrected pose, or ``pose`` itself when nothing paired.
+        """
+        if self._moves == 0:
+            return pose
+        moved = self._moves - self._corrected_at
+        aligned = align_points(pose, detections, self._points, self._alignment, moved)
+        if aligned is not pose:
+            self._corrected_at = self._moves
+        return aligned
 
     def _score(self) -> MatchScore:
         if self._match is None:

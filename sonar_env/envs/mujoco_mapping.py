@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sonar_env.alignment import align_points
 from sonar_env.envs.active_mapping import (
     EGO_CELLS,
     MIN_WALL_DISTANCE,
@@ -212,6 +211,10 @@ class MujocoMappingEnv(ActiveMappingEnv):
         self.drive.reset_odometry(self.data, self.layout.start)
         self.pose = self.layout.start
         self.true_pose = self._true_pose()
+        # The physics makes the odometry error, not the drawn noise: wheel and gyro odometry
+        # errs by far less than a millimetre a move, so the alignment gets its narrowest
+        # prior (``PointAlignmentConfig.min_scale`` of the defaults).
+        self._alignment = self.alignment.for_odometry(0.0, 0.0)
 
     def _true_pose(self) -> Pose:
         from sonar_env.integrations.mujoco import site_pose
@@ -267,7 +270,7 @@ class MujocoMappingEnv(ActiveMappingEnv):
         odometry.
         """
         if self.align_odometry and self._moves > 0:
-            pose = align_points(pose, detections, self._points, self.alignment)
+            pose = self.align_with_map(pose, detections)
             self.drive.reset_odometry(self.data, pose)
         if len(detections):
             self._points = np.concatenate([self._points, pose.to_world(detections)])
