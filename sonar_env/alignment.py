@@ -49,8 +49,6 @@ class PointAlignmentConfig:
         search_xy: Half-width of the coarse translation search, metres.
         search_heading: Half-width of the coarse heading search, radians.
         search_sigma: Std of the Gaussian kernel the coarse search scores a pairing with, m.
-        search_step_xy: The coarse search's translation step, at most, metres (a wider
-            window is searched in more steps).
         gate: A detection is paired with the nearest earlier point within this distance, m.
         sigma_point: Std of a detection's position error, metres (weighs the data).
         sigma_xy: Prior std of the odometry's translation error per move, metres.
@@ -70,7 +68,6 @@ class PointAlignmentConfig:
     search_xy: float = 0.03
     search_heading: float = math.radians(12.0)
     search_sigma: float = 0.02
-    search_step_xy: float = 0.01
     gate: float = 0.03
     sigma_point: float = 0.008
     sigma_xy: float = 0.02
@@ -88,7 +85,6 @@ class PointAlignmentConfig:
             "search_xy",
             "search_heading",
             "search_sigma",
-            "search_step_xy",
             "gate",
             "sigma_point",
             "sigma_xy",
@@ -206,7 +202,6 @@ def align_points(
         c.search_sigma,
         c.sigma_xy,
         c.sigma_heading,
-        c.search_step_xy,
     )
     out = _icp(
         x,
@@ -241,12 +236,9 @@ def _coarse(
     sigma: float,
     sigma_xy: float,
     sigma_h: float,
-    step_xy: float,
 ) -> tuple[float, float, float]:  # pragma: no cover (compiled)
     """The best pose of a grid over the window: kernel-scored pairings minus the prior."""
-    # At least 2 steps either side, and steps no longer than step_xy: a wide window searched
-    # in a few long steps can miss the mode between two of them.
-    nt = max(2, math.ceil(wxy / step_xy - 1e-9))
+    nt = 2
     sxy = wxy / nt
     sh = math.radians(0.5)
     nh = round(wh / sh)
