@@ -437,29 +437,18 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
 
     def _score(self, rows: NDArray[np.int64] | None = None) -> None:
         """Score every map, or those of ``rows`` (each map's score is its own)."""
-        if rows is None:
-            self._resolved, self._fps, self._nblobs = score_batch(
-                self.log_odds,
-                self.world,
-                self._fusion.occupied,
-                self._poles,
-                self._counts,
-                self._walls,
-                self._wall_counts,
-                self._tolerance,
-            )
-            return
+        sel = slice(None) if rows is None else rows
         resolved, fps, nblobs = score_batch(
-            self.log_odds[rows],
+            self.log_odds[sel],
             self.world,
             self._fusion.occupied,
-            self._poles[rows],
-            self._counts[rows],
-            self._walls[rows],
-            self._wall_counts[rows],
+            self._poles[sel],
+            self._counts[sel],
+            self._walls[sel],
+            self._wall_counts[sel],
             self._tolerance,
         )
-        self._resolved[rows], self._fps[rows], self._nblobs[rows] = resolved, fps, nblobs
+        self._resolved[sel], self._fps[sel], self._nblobs[sel] = resolved, fps, nblobs
 
     def _values(self, initial: bool = False) -> NDArray[np.float64]:
         cfg = self.rewards
@@ -509,17 +498,11 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
 
         ``rows``: of those sub-envs only, in that order.
         """
-        if rows is None:
-            envs, resolved, valid, shadowed = self.envs, self._resolved, self._valid, self._shadowed
-            nblobs, counts, fps = self._nblobs.copy(), self._counts.copy(), self._fps.copy()
-        else:
-            envs = [self.envs[i] for i in rows.tolist()]
-            resolved, valid, shadowed = (
-                self._resolved[rows],
-                self._valid[rows],
-                self._shadowed[rows],
-            )
-            nblobs, counts, fps = self._nblobs[rows], self._counts[rows], self._fps[rows]
+        envs = self.envs if rows is None else [self.envs[i] for i in rows.tolist()]
+        sel = slice(None) if rows is None else rows
+        resolved, valid, shadowed = self._resolved[sel], self._valid[sel], self._shadowed[sel]
+        # Copies: the info outlives this step's scores.
+        nblobs, counts, fps = (a[sel].copy() for a in (self._nblobs, self._counts, self._fps))
         n = len(envs)
         res = resolved & valid
         n_res = res.sum(axis=1)
