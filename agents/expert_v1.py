@@ -24,7 +24,8 @@ at every step, over the 13 moves of :class:`~sonar_env.robot.ActionV1`:
    another), then the shortest. When no single move sees one, the first move of the best
    two-move sequence; when no two moves do, the move that best faces the nearest one.
 3. Otherwise (poles remain, none near a blob): the move whose field of view covers the
-   most map cells no reading has covered.
+   most map cells no reading has covered, counting first those in the sector where the
+   task draws its first cluster (an observer knows the task; a policy learns it).
 
 Every pose is planned from the true pose with the commanded relative motion, the way the
 env executes it (odometry noise aside).
@@ -65,12 +66,14 @@ class PrivilegedExpertV1:
         self.margin = margin
         self._views: list[list[float]] = []
         self._last: Pose | None = None
+        self._prior_cells: NDArray[np.bool_] | None = None
 
     def act(self, env: Any) -> int:
         """The next action for ``env`` (the unwrapped single env, mid-episode)."""
         if env._steps == 0:  # a new episode: forget the directions used
             self._views = [[] for _ in env.scene.cylinders]
             self._last = None
+            self._prior_cells = None
         score = env._score()
         todo = np.flatnonzero(~score.resolved)
         centers = env.scene.centers
@@ -136,20 +139,53 @@ class PrivilegedExpertV1:
         return self._approach(poses, todo, centers)
 
     def _explore(self, env: Any) -> int:
-        """The move covering the most unobserved map cells (STOP when none covers enough)."""
+        """The move covering the most unobserved map cells (STOP when none covers enough).
+
+        Cells where the task draws its first cluster (:meth:`_prior`) count first: with no
+        such preference both turns cover as much, and turning one way round until the step
+        limit misses a cluster on the other side of the start heading.
+        """
         views = env.map.views.reshape(-1)
-        best, best_action = MIN_NEW_CELLS - 1, int(ActionV1.STOP)
+        prior = self._prior(env)
+        best: tuple[float, ...] | None = None
+        best_action = int(ActionV1.STOP)
         for a in MOVES:
             q = self._reached(env, env.pose, env.true_pose, a)
             if q is None:
                 continue
-            cells = env.map.footprint(target_v1(env.pose, a))[0]
-            new = int(np.count_nonzero(views[np.unique(cells)] == 0))
-            if new > best or (
-                new == best and best_action != ActionV1.STOP and _cost(a) < _cost(best_action)
-            ):
-                best, best_action = new, a
+            cells = np.unique(env.map.footprint(target_v1(env.pose, a))[0])
+            unseen = cells[views[cells] == 0]
+            if len(unseen) < MIN_NEW_CELLS:
+                continue
+            key = (int(np.count_nonzero(prior[unseen])), len(unseen), -_cost(a))
+            if best is None or key > best:
+                best, best_action = key, a
         return best_action
+
+    def _prior(self, env: Any) -> NDArray[np.bool_]:
+        """Per map cell, whether it lies where the task draws its first cluster.
+
+        The sector of ``LayoutConfig.cluster_range`` and ``cluster_bearing_deg`` about the
+        start pose, widened by the cluster radius: an observer knows it from the task, as a
+        policy learns it.
+        """
+        if self._prior_cells is None:
+            lay, world, start = env.config.layout, env.world, env.layout.start
+            ny, nx = world.shape
+            x = world.origin[0] + (np.arange(nx) + 0.5) * world.resolution
+            y = world.origin[1] + (np.arange(ny) + 0.5) * world.resolution
+            dx, dy = x[None, :] - start.x, y[:, None] - start.y
+            r = np.hypot(dx, dy)
+            off = np.abs(
+                np.remainder(np.arctan2(dy, dx) - start.heading + np.pi, 2 * np.pi) - np.pi
+            )
+            lo, hi = lay.cluster_range
+            reach = lay.cluster_radius
+            wide = math.radians(lay.cluster_bearing_deg) + np.arcsin(
+                np.minimum(reach / np.maximum(r, reach), 1.0)
+            )
+            self._prior_cells = ((r >= lo - reach) & (r <= hi + reach) & (off <= wide)).reshape(-1)
+        return self._prior_cells
 
     def _novelty(self, k: int, q: Pose, centers: NDArray[np.float64]) -> float:
         bearing = math.atan2(q.y - centers[k, 1], q.x - centers[k, 0])

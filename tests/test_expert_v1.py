@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -48,6 +50,20 @@ def test_expert_searches_for_what_the_map_has_not_found():
     )
     assert actions[0] in (ActionV1.TURN_LEFT, ActionV1.TURN_RIGHT)
     assert info["poles_resolved"] == 2
+
+
+def test_expert_searches_both_sides_of_the_start_heading():
+    # A cluster 28 degrees to the right, out of view at the start. Both turns uncover as
+    # many cells; an explorer without the task's prior turned left until the step limit.
+    env = gym.make("sonar_env/SonarMapping-v1", task="cluster", split="train")
+    b, r = math.radians(-28.0), 0.62
+    x, y = 1.0 + r * math.cos(b), 1.0 + r * math.sin(b)
+    scene = Scene([(x, y), (x + 0.12 * math.cos(b), y + 0.12 * math.sin(b))])
+    actions, info = _episode(
+        env, PrivilegedExpertV1(), seed=0, options={"scene": scene, "pose": Pose(1.0, 1.0, 0.0)}
+    )
+    assert ActionV1.TURN_RIGHT in actions
+    assert info["exact_map"] and actions[-1] == ActionV1.STOP and len(actions) < 12
 
 
 def test_expert_is_deterministic_and_runs_through_the_rollouts():
