@@ -98,7 +98,7 @@ class PrivilegedExpertV1:
         else:
             todo = todo[:0]
         if len(todo) == 0:
-            return self._explore(env)
+            return self._explore(env, first=not len(found))
         best: tuple[float, ...] | None = None
         best_action = -1
         poses: dict[int, Pose] = {}
@@ -138,15 +138,17 @@ class PrivilegedExpertV1:
             return int(ActionV1.STOP)
         return self._approach(poses, todo, centers)
 
-    def _explore(self, env: Any) -> int:
+    def _explore(self, env: Any, first: bool = False) -> int:
         """The move covering the most unobserved map cells (STOP when none covers enough).
 
-        Cells where the task draws its first cluster (:meth:`_prior`) count first: with no
-        such preference both turns cover as much, and turning one way round until the step
-        limit misses a cluster on the other side of the start heading.
+        ``first`` (nothing found yet): cells where the task draws its first cluster
+        (:meth:`_prior`) count first. With no such preference both turns uncover as much,
+        and turning one way round until the step limit misses a cluster on the other side
+        of the start heading. Once something is found the sector has served: chasing its
+        last unseen cells would cost the rest of a multi-cluster episode.
         """
         views = env.map.views.reshape(-1)
-        prior = self._prior(env)
+        prior = self._prior(env) if first else np.zeros(len(views), dtype=bool)
         best: tuple[float, ...] | None = None
         best_action = int(ActionV1.STOP)
         for a in MOVES:

@@ -20,8 +20,9 @@ The actions are the ones the policy took with the env's estimate, so the rows ar
 their differences are the estimator's alone. Add your own estimator to ``ESTIMATORS`` (a
 function of an :class:`Episode` returning one pose per reading) to compare it.
 
-Run: ``.venv/bin/python examples/pose_noise_ceiling.py [--episodes 100] [--seed 4242]``
-(about 40 s for 100 episodes).
+Run: ``.venv/bin/python examples/pose_noise_ceiling.py [--policy ppo] [--episodes 100]
+[--seed 4242]`` (about 40 s for 100 episodes). ``--policy expert`` replays the privileged
+expert's episodes: what looking in exactly the right place leaves to the estimator.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from numpy.typing import NDArray
 
 import sonar_env  # noqa: F401  (registers the envs)
 from agents import load_policy
+from agents.expert_v1 import PrivilegedExpertV1
 from agents.seeding import episode_seeds
 from sonar_env import Pose
 from sonar_env.alignment import PointAlignmentConfig, align_points
@@ -79,6 +81,18 @@ def record(env: gym.Env, policy: object, seed: int) -> Episode:
         if terminated or truncated:
             break
     return ep
+
+
+class Expert:
+    """The privileged expert (``agents.expert_v1``) behind SB3's ``predict``: it reads ``env``."""
+
+    def __init__(self, env: gym.Env) -> None:
+        self.env = env
+        self.expert = PrivilegedExpertV1()
+
+    def predict(self, obs: object, deterministic: bool = True) -> tuple[int, None]:
+        """The expert's action for the env's current state (``obs`` is not needed)."""
+        return self.expert.act(self.env.unwrapped), None
 
 
 def odometry(ep: Episode) -> list[Pose]:
@@ -155,7 +169,7 @@ def score(env: gym.Env, ep: Episode, poses: list[Pose]) -> tuple[int, int, bool]
 def main() -> None:
     """Record the episodes, then score each estimator's map."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", default="ppo", help="any name agents.load_policy takes")
+    ap.add_argument("--policy", default="ppo", help="any name agents.load_policy takes, or expert")
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=4242)
     ap.add_argument("--pose-noise", default="0.01,2", help="METRES,DEGREES per move")
@@ -163,7 +177,7 @@ def main() -> None:
     noise = tuple(float(v) for v in args.pose_noise.split(","))
     kw = {"task": "cluster", "split": "test", "pose_noise": noise}
     env = gym.make("sonar_env/SonarMapping-v1", **kw)
-    policy = load_policy(args.policy, task="cluster")
+    policy = Expert(env) if args.policy == "expert" else load_policy(args.policy, task="cluster")
     episodes = [record(env, policy, s) for s in episode_seeds(args.seed, args.episodes)]
     print(
         f"{args.policy} on cluster/test, {args.episodes} episodes (seed {args.seed}), "
