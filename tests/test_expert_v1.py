@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import runpy
+import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -90,3 +93,33 @@ def test_v0_evaluate_points_v1_policies_to_env_v1():
     for name in ("expert", "openloop", "ppo_infogain"):
         with pytest.raises(ValueError, match="add --env v1"):
             make_policy(name)
+
+
+def _run_example(name: str, argv: list[str], monkeypatch, capsys) -> str:
+    monkeypatch.setattr(sys, "argv", [name, *argv])
+    runpy.run_path(str(Path(__file__).parents[1] / "examples" / name), run_name="__main__")
+    return capsys.readouterr().out
+
+
+def test_task_ceiling_example_splits_the_misses(monkeypatch, capsys):
+    out = _run_example(
+        "task_ceiling.py",
+        ["--task", "cluster", "--episodes", "3", "--seed", "11", "--pose-noise", "0,0"],
+        monkeypatch,
+        capsys,
+    )
+    rows = dict(line.rsplit(None, 1) for line in out.splitlines()[1:] if line.strip())
+    assert set(rows) >= {
+        "exact maps",
+        "poles never in view unshadowed",
+        "resolved of those in view",
+    }
+    assert 0.0 <= float(rows["poles never in view unshadowed"]) <= 1.0
+
+
+def test_pose_noise_ceiling_example_replays_the_expert(monkeypatch, capsys):
+    out = _run_example(
+        "pose_noise_ceiling.py", ["--policy", "expert", "--episodes", "2"], monkeypatch, capsys
+    )
+    names = [line.split()[0] for line in out.splitlines()[2:]]
+    assert names == ["env", "previous", "odometry", "anchored", "true"]
