@@ -24,8 +24,9 @@ at every step, over the 13 moves of :class:`~sonar_env.robot.ActionV1`:
    another), then the shortest. When no single move sees one, the first move of the best
    two-move sequence; when no two moves do, the move that best faces the nearest one.
 3. Otherwise (poles remain, none near a blob): the move whose field of view covers the
-   most map cells no reading has covered, counting first those in the sector where the
-   task draws its first cluster (an observer knows the task; a policy learns it).
+   most map cells no reading has covered; while the map holds no blob at all, counting
+   first those in the sector where the task draws its first cluster (an observer knows
+   the task; a policy learns it).
 
 Every pose is planned from the true pose with the commanded relative motion, the way the
 env executes it (odometry noise aside).
@@ -67,13 +68,20 @@ class PrivilegedExpertV1:
         self._views: list[list[float]] = []
         self._last: Pose | None = None
         self._prior_cells: NDArray[np.bool_] | None = None
+        self._episode: object = None  # the layout of the episode the state above is for
+        self._step = 0
 
     def act(self, env: Any) -> int:
         """The next action for ``env`` (the unwrapped single env, mid-episode)."""
-        if env._steps == 0:  # a new episode: forget the directions used
+        # A new episode: forget the directions used and the sector. Keyed on the layout
+        # and on the step count going back, not on step 0: the first call of an episode
+        # may come after its first step (a student drove, or one expert serves several envs).
+        if env.layout is not self._episode or env._steps < self._step:
+            self._episode = env.layout
             self._views = [[] for _ in env.scene.cylinders]
             self._last = None
             self._prior_cells = None
+        self._step = env._steps
         score = env._score()
         todo = np.flatnonzero(~score.resolved)
         centers = env.scene.centers
@@ -165,11 +173,13 @@ class PrivilegedExpertV1:
         return best_action
 
     def _prior(self, env: Any) -> NDArray[np.bool_]:
-        """Per map cell, whether it lies where the task draws its first cluster.
+        """Per map cell, whether it lies where the task draws its first cluster's centre.
 
         The sector of ``LayoutConfig.cluster_range`` and ``cluster_bearing_deg`` about the
         start pose, widened by the cluster radius: an observer knows it from the task, as a
-        policy learns it.
+        policy learns it. It holds the planted occluder; the pole it hides may lie up to a
+        shadow depth beyond. It is not clipped to a room's walls, and with a start pose or
+        scene given by ``reset(options=...)`` it is laid about that start all the same.
         """
         if self._prior_cells is None:
             lay, world, start = env.config.layout, env.world, env.layout.start

@@ -12,7 +12,7 @@ Check a task (or a variant of one, with ``--max-steps`` and ``--pose-noise``) th
 before training on it: a target the expert cannot reach is no target for a policy.
 
 Run: ``.venv/bin/python examples/task_ceiling.py --task multi [--max-steps 100]
-[--pose-noise 0,0] [--episodes 40] [--seed 5000]`` (about 30 s for 40 multi episodes).
+[--pose-noise 0,0] [--episodes 40] [--seed 5000]`` (a few seconds for 40 multi episodes).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import numpy as np
 
 import sonar_env  # noqa: F401  (registers the envs)
 from agents.expert_v1 import PrivilegedExpertV1
+from sonar_env.robot import ActionV1
 
 
 def main() -> None:
@@ -55,7 +56,7 @@ def main() -> None:
         while True:
             action = expert.act(u)
             _, _, terminated, truncated, info = env.step(action)
-            if action:  # STOP takes no reading
+            if action != ActionV1.STOP:  # every other action ends with a reading
                 views.append(u.true_pose)
             if terminated or truncated:
                 break
@@ -73,7 +74,7 @@ def main() -> None:
         moves.append(info["moves"])
     print(
         f"expert on {args.task}/{args.split}, {args.episodes} episodes (seed {args.seed}+), "
-        f"max_steps {u.max_steps}, odometry noise {args.pose_noise or 'the split draws'}"
+        f"max_steps {u.max_steps}, odometry noise {args.pose_noise or 'as the split has it'}"
     )
     print(f"exact maps                         {np.mean(exact):.3f}")
     print(f"false positives / episode          {np.mean(fps):.2f}")

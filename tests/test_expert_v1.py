@@ -55,18 +55,69 @@ def test_expert_searches_for_what_the_map_has_not_found():
     assert info["poles_resolved"] == 2
 
 
-def test_expert_searches_both_sides_of_the_start_heading():
-    # A cluster 28 degrees to the right, out of view at the start. Both turns uncover as
-    # many cells; an explorer without the task's prior turned left until the step limit.
-    env = gym.make("sonar_env/SonarMapping-v1", task="cluster", split="train")
-    b, r = math.radians(-28.0), 0.62
+def _right_cluster(heading: float) -> tuple[Scene, Pose]:
+    # Two poles 28 degrees to the right of the start heading, out of view at the start.
+    b, r = heading + math.radians(-28.0), 0.62
     x, y = 1.0 + r * math.cos(b), 1.0 + r * math.sin(b)
     scene = Scene([(x, y), (x + 0.12 * math.cos(b), y + 0.12 * math.sin(b))])
+    return scene, Pose(1.0, 1.0, heading)
+
+
+@pytest.mark.parametrize("heading", [0.0, math.pi / 2, 2.5, -2.0])
+def test_expert_searches_both_sides_of_the_start_heading(heading):
+    # Both turns uncover as many cells; an explorer without the task's prior turned left
+    # until the step limit.
+    env = gym.make("sonar_env/SonarMapping-v1", task="cluster", split="train")
+    scene, start = _right_cluster(heading)
     actions, info = _episode(
-        env, PrivilegedExpertV1(), seed=0, options={"scene": scene, "pose": Pose(1.0, 1.0, 0.0)}
+        env, PrivilegedExpertV1(), seed=0, options={"scene": scene, "pose": start}
     )
     assert ActionV1.TURN_RIGHT in actions
     assert info["exact_map"] and actions[-1] == ActionV1.STOP and len(actions) < 12
+
+
+def test_expert_reused_mid_episode_plans_as_a_fresh_one():
+    # One expert, first asked after a step of another episode: its per-episode state
+    # (the first cluster's sector) must follow the env's layout, not the step count.
+    env = gym.make("sonar_env/SonarMapping-v1", task="cluster", split="train")
+    used = PrivilegedExpertV1()
+    scene, start = _right_cluster(0.0)
+    _episode(env, used, seed=0, options={"scene": scene, "pose": start})
+    runs = []
+    for expert in (used, PrivilegedExpertV1()):
+        scene, start = _right_cluster(2.5)
+        env.reset(seed=0, options={"scene": scene, "pose": start})
+        env.step(ActionV1.ACQUIRE)  # someone else drove the first step
+        actions = []
+        while True:
+            a = expert.act(env.unwrapped)
+            actions.append(a)
+            *_, term, trunc, _ = env.step(a)
+            if term or trunc:
+                break
+        runs.append(actions)
+    assert runs[0] == runs[1]
+
+
+def test_the_sector_leads_only_until_something_is_found(monkeypatch):
+    # A pair straight ahead (found by the first reading) and a lone pole behind the start:
+    # exploring for the lone pole, the first cluster's sector must no longer count.
+    env = gym.make("sonar_env/SonarMapping-v1", task="multi", split="train")
+    scene = Scene([(1.6, 1.25), (1.72, 1.25), (0.45, 1.25)])
+    expert = PrivilegedExpertV1()
+    calls: list[int] = []
+    prior = expert._prior
+
+    def spy(e):  # type: ignore[no-untyped-def]
+        calls.append(len(e._score().blobs))
+        return prior(e)
+
+    monkeypatch.setattr(expert, "_prior", spy)
+    actions, info = _episode(
+        env, expert, seed=0, options={"scene": scene, "pose": Pose(1.0, 1.25, 0.0)}
+    )
+    assert info["poles_resolved"] >= 2 and len(actions) > 3  # it went on exploring
+    assert calls == [] or max(calls) == 0
 
 
 def test_expert_is_deterministic_and_runs_through_the_rollouts():
@@ -102,19 +153,21 @@ def _run_example(name: str, argv: list[str], monkeypatch, capsys) -> str:
 
 
 def test_task_ceiling_example_splits_the_misses(monkeypatch, capsys):
+    # One step each: some clusters start out of view and are never seen.
     out = _run_example(
         "task_ceiling.py",
-        ["--task", "cluster", "--episodes", "3", "--seed", "11", "--pose-noise", "0,0"],
+        ["--task", "cluster", "--episodes", "6", "--seed", "11", "--max-steps", "1"],
         monkeypatch,
         capsys,
     )
-    rows = dict(line.rsplit(None, 1) for line in out.splitlines()[1:] if line.strip())
-    assert set(rows) >= {
-        "exact maps",
-        "poles never in view unshadowed",
-        "resolved of those in view",
-    }
-    assert 0.0 <= float(rows["poles never in view unshadowed"]) <= 1.0
+    rows = {}
+    for line in out.splitlines()[1:]:
+        name, value = line.split("  ", 1)
+        rows[name] = float(value.split()[0])
+    never, seen_rate = rows["poles never in view unshadowed"], rows["resolved of those in view"]
+    assert 0.0 < never < 1.0
+    # Resolved poles are those seen and resolved, and any resolved unseen.
+    assert rows["poles resolved"] >= (1.0 - never) * seen_rate - 1e-3
 
 
 def test_pose_noise_ceiling_example_replays_the_expert(monkeypatch, capsys):
