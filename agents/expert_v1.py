@@ -156,7 +156,7 @@ class PrivilegedExpertV1:
         last unseen cells would cost the rest of a multi-cluster episode.
         """
         views = env.map.views.reshape(-1)
-        prior = self._prior(env) if first else np.zeros(len(views), dtype=bool)
+        prior = self._prior(env) if first else None
         best: tuple[float, ...] | None = None
         best_action = int(ActionV1.STOP)
         for a in MOVES:
@@ -167,7 +167,8 @@ class PrivilegedExpertV1:
             unseen = cells[views[cells] == 0]
             if len(unseen) < MIN_NEW_CELLS:
                 continue
-            key = (int(np.count_nonzero(prior[unseen])), len(unseen), -_cost(a))
+            in_sector = 0 if prior is None else int(np.count_nonzero(prior[unseen]))
+            key = (in_sector, len(unseen), -_cost(a))
             if best is None or key > best:
                 best, best_action = key, a
         return best_action
@@ -182,11 +183,9 @@ class PrivilegedExpertV1:
         scene given by ``reset(options=...)`` it is laid about that start all the same.
         """
         if self._prior_cells is None:
-            lay, world, start = env.config.layout, env.world, env.layout.start
-            ny, nx = world.shape
-            x = world.origin[0] + (np.arange(nx) + 0.5) * world.resolution
-            y = world.origin[1] + (np.arange(ny) + 0.5) * world.resolution
-            dx, dy = x[None, :] - start.x, y[:, None] - start.y
+            lay, start = env.config.layout, env.layout.start
+            centers = env.world.centers  # (ny, nx, 2), the map's cell order
+            dx, dy = centers[..., 0] - start.x, centers[..., 1] - start.y
             r = np.hypot(dx, dy)
             off = np.abs(
                 np.remainder(np.arctan2(dy, dx) - start.heading + np.pi, 2 * np.pi) - np.pi
