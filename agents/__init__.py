@@ -13,11 +13,11 @@ __all__ = ["__version__", "load_policy", "make_vec_env"]
 def __getattr__(name: str) -> object:
     # Lazy: both pull in stable-baselines3 (and torch), which `import agents` should not.
     if name == "make_vec_env":
-        from agents.vec_env import make_vec_env
+        from agents.sb3.vec_env import make_vec_env
 
         return make_vec_env
     if name == "load_policy":
-        from agents.policies_v1 import load_policy
+        from agents.policies import load_policy
 
         return load_policy
     raise AttributeError(f"module 'agents' has no attribute {name!r}")

@@ -5,7 +5,7 @@
 
 Every policy plays the same episodes (one list of reset seeds per task, drawn from ``S`` by
 :func:`agents.seeding.episode_seeds`), so the comparison is paired. Writes JSON
-``results[task][policy]`` (:func:`summarise_v1`), ``DIR/leaderboard.md`` and the figures
+``results[task][policy]`` (:func:`summarise`), ``DIR/leaderboard.md`` and the figures
 ``DIR/rates.png`` (exact-map and shadowed-resolved rates with 95% bootstrap CIs),
 ``DIR/exact_vs_moves.png`` and ``DIR/strip_<task>.png`` (one episode per task). With
 ``--ray ADDR`` the (task, policy, seed chunk) jobs run as Ray tasks; the JSON is the same.
@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 
 from agents.rollouts import (
-    EpisodeV1,
-    run_episodes_v1,
-    summarise_v1,
+    Episode,
+    run_episodes,
+    summarise,
 )
 from agents.seeding import episode_seeds
 from sonar_env.blas import single_thread_blas
@@ -45,13 +45,14 @@ def run_jobs(
     jobs: list[tuple[str, str, list[int]]],
     env_kwargs: dict[str, Any],
     ray_address: str | None,
-) -> list[list[EpisodeV1]]:
+    version: str = "v1",
+) -> list[list[Episode]]:
     """Run (task, policy, seeds) jobs here, or as Ray tasks on the cluster at ``ray_address``."""
     if ray_address is None:
-        return [run_episodes_v1(p, t, s, env_kwargs=env_kwargs) for t, p, s in jobs]
+        return [run_episodes(p, t, s, env_kwargs=env_kwargs, version=version) for t, p, s in jobs]
     from agents.distributed import ray_map
 
-    return ray_map(jobs, env_kwargs, ray_address)
+    return ray_map(jobs, env_kwargs, ray_address, version=version)
 
 
 def benchmark(
@@ -61,10 +62,11 @@ def benchmark(
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
     ray_address: str | None = None,
+    version: str = "v1",
 ) -> dict[str, Any]:
-    """Run the benchmark; the JSON-ready results (``results[task][policy]``)."""
+    """Run the benchmark on SonarMapping ``version``; the JSON-ready ``results[task][policy]``."""
     import sonar_env
-    from agents.policies_v1 import POLICY_NAMES
+    from agents.policies import POLICY_NAMES
 
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
@@ -81,12 +83,15 @@ def benchmark(
         seeds.setdefault(t, episode_seeds(seed + 1000, episodes))
     jobs = [(t, p, c) for t in tasks for p in policies for c in _chunks(seeds[t], CHUNK)]
     started = time.time()
-    done = run_jobs(jobs, kwargs, ray_address)
-    per: dict[str, dict[str, list[EpisodeV1]]] = {t: {p: [] for p in policies} for t in tasks}
+    done = run_jobs(jobs, kwargs, ray_address, version=version)
+    per: dict[str, dict[str, list[Episode]]] = {t: {p: [] for p in policies} for t in tasks}
     for (t, p, _), eps in zip(jobs, done, strict=True):
         per[t][p].extend(eps)
-    results = {t: {p: summarise_v1(per[t][p], seed) for p in policies} for t in tasks}
+    results = {t: {p: summarise(per[t][p], seed) for p in policies} for t in tasks}
+    from sonar_env.envs import env_id
+
     return {
+        "env": env_id(version),
         "results": results,
         "tasks": tasks,
         "policies": policies,
@@ -203,10 +208,10 @@ def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from agents.policies_v1 import load_policy
+    from agents.policies import load_policy
     from sonar_env.envs import ENV_ID_V1
-    from sonar_env.envs.rendering_v1 import draw_axes
-    from sonar_env.robot import ActionV1
+    from sonar_env.envs.rendering import draw_axes
+    from sonar_env.robot import Command
 
     pol = load_policy(policy, task=task)
     env = gym.make(ENV_ID_V1, task=task, split="test")
@@ -235,7 +240,7 @@ def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -
         start, t = False, t + 1
         action = int(np.asarray(a).item())
         obs, _, term, trunc, info = env.step(action)
-        snap(f"{t}: {ActionV1(action).name}")
+        snap(f"{t}: {Command(action).name}")
         if term or trunc:
             break
     env.close()
@@ -268,7 +273,7 @@ def plot_learning_curves(out: dict[str, Any], path: Path) -> bool:
     import matplotlib.pyplot as plt
     from matplotlib.ticker import FuncFormatter
 
-    from agents.policies_v1 import POLICY_DIR
+    from agents.policies import POLICY_DIR
 
     tasks = [t for t in out["results"] if (POLICY_DIR / f"ppo_{t}.curve.json").exists()]
     if not tasks:
@@ -330,6 +335,14 @@ def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> l
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env benchmark`."""
+    from sonar_env.envs import NEWEST, VERSIONS
+
+    parser.add_argument(
+        "--env",
+        choices=sorted(VERSIONS),
+        default=NEWEST,
+        help="which SonarMapping version (default: %(default)s)",
+    )
     parser.add_argument(
         "--tasks", default=",".join(TASK_NAMES), help="comma-separated tasks (default: %(default)s)"
     )
@@ -372,7 +385,9 @@ def run(args: argparse.Namespace) -> int:
     single_thread_blas()
     tasks = [t for t in args.tasks.split(",") if t]
     policies = [p for p in args.policies.split(",") if p]
-    out = benchmark(tasks, policies, args.episodes, args.seed, ray_address=args.ray)
+    out = benchmark(
+        tasks, policies, args.episodes, args.seed, ray_address=args.ray, version=args.env
+    )
     out["command"] = " ".join(["sonar-env", *sys.argv[1:]]) if sys.argv else None
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2))

@@ -35,17 +35,20 @@ def connect(address: str, num_cpus: int | None = None) -> Any:
 
 
 def _episodes_job(
-    task: str, policy: str, seeds: list[int], env_kwargs: dict[str, Any]
+    task: str, policy: str, seeds: list[int], env_kwargs: dict[str, Any], version: str = "v1"
 ) -> list[Any]:
-    from agents.rollouts import run_episodes_v1
+    from agents.rollouts import run_episodes
     from sonar_env.blas import single_thread_blas
 
     single_thread_blas()
-    return run_episodes_v1(policy, task, seeds, env_kwargs=env_kwargs)
+    return run_episodes(policy, task, seeds, env_kwargs=env_kwargs, version=version)
 
 
 def ray_map(
-    jobs: list[tuple[str, str, list[int]]], env_kwargs: dict[str, Any], address: str
+    jobs: list[tuple[str, str, list[int]]],
+    env_kwargs: dict[str, Any],
+    address: str,
+    version: str = "v1",
 ) -> list[list[Any]]:
     """Run benchmark jobs (task, policy, seeds) as Ray tasks; results in job order.
 
@@ -53,7 +56,7 @@ def ray_map(
     """
     ray = connect(address)
     remote = ray.remote(num_cpus=1)(_episodes_job)
-    refs = [remote.remote(t, p, s, env_kwargs) for t, p, s in jobs]
+    refs = [remote.remote(t, p, s, env_kwargs, version) for t, p, s in jobs]
     return list(ray.get(refs))
 
 

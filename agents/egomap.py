@@ -24,8 +24,8 @@ from sonar_env.envs.active_mapping import (
     MIN_POLE_DISTANCE,
 )
 from sonar_env.geometry import Pose
-from sonar_env.mapping import FusionConfig
-from sonar_env.robot import ActionV1, target_v1
+from sonar_env.perception.mapping import FusionConfig
+from sonar_env.robot import Command, target_pose
 from sonar_env.tasks import V1_ROI
 
 #: Cells outside the world read 255 in both images.
@@ -187,7 +187,7 @@ def footprints(action: int, repeats: int) -> tuple[Footprint, ...]:
     """The footprints after 1..``repeats`` times ``action`` from the current pose (cached)."""
     pose, length, out = Pose(), 0.0, []
     for _ in range(repeats):
-        nxt = target_v1(pose, action)
+        nxt = target_pose(pose, action)
         length += math.hypot(nxt.x - pose.x, nxt.y - pose.y)
         pose = nxt
         out.append(_footprint(pose, length))
@@ -222,4 +222,4 @@ def reachable(pose: Pose, ego: EgoMap, blobs: list[Blob]) -> bool:
     return all(math.hypot(b.x - pose.x, b.y - pose.y) >= MIN_POLE_DISTANCE for b in blobs)
 
 
-MOVES_V1 = tuple(int(a) for a in ActionV1 if a > ActionV1.ACQUIRE)
+MOVES_V1 = tuple(int(a) for a in Command if a > Command.ACQUIRE)

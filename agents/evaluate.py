@@ -1,218 +1,119 @@
-"""Evaluate a policy on held-out scenes.
+"""`sonar-env evaluate`: one policy on one task and split of SonarMapping-v1 or later.
 
-`sonar-env evaluate --policy NAME --episodes N --seed S --json PATH`
+The JSON has the benchmark's keys (:func:`agents.rollouts.summarise`) and the v0
+evaluation's headline keys, plus ``per_episode``.
 """
 
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import asdict
 from typing import Any
 
-import gymnasium as gym
-import numpy as np
-
-from agents.baselines import BASELINES, Policy
-from agents.rollouts import backend_kwargs, report
+from agents.rollouts import (
+    backend_kwargs,
+    parse_pose_noise,
+    report,
+    run_episodes,
+    summarise,
+)
 from agents.seeding import episode_seeds
-from sonar_env.blas import single_thread_blas
-from sonar_env.envs import ENV_ID, register_envs
-from sonar_env.progress import progress_bar
-
-#: The shipped PPO policy (`--policy ppo`).
-SHIPPED_PPO = Path(__file__).parent / "policies" / "ppo_sonar.zip"
+from sonar_env.deprecation import deprecated_aliases
+from sonar_env.envs import env_id
 
 
-@dataclass
-class EpisodeResult:
-    """One episode's end state."""
-
-    n_obstacles: int
-    resolved: int
-    shadowed_at_start: int
-    shadowed_resolved: int
-    false_positives: int
-    exact_map: bool
-    moves: int
-    steps: int
-    reward: float
-
-
-class SB3Policy(Policy):
-    """A trained stable-baselines3 model, acting deterministically."""
-
-    def __init__(self, path: str | Path) -> None:
-        from agents.models import load_model
-
-        self.path = Path(path)
-        self.model = load_model(self.path)
-        self.name = self.path.stem
-
-    def act(self, obs: dict[str, Any]) -> int:
-        """The model's deterministic action."""
-        action, _ = self.model.predict(obs, deterministic=True)
-        return int(action)
-
-
-def make_policy(name: str) -> Policy:
-    """A policy by name (static, random, heuristic, nbv, ppo) or by the path of a saved model."""
-    if name in BASELINES:
-        return BASELINES[name]()
-    path = SHIPPED_PPO if name == "ppo" else Path(name)
-    if not path.exists() and name in ("openloop", "ppo_infogain", "expert"):
-        raise ValueError(f"--policy {name} is a SonarMapping-v1 policy: add --env v1")
-    if not path.exists():
-        raise ValueError(
-            f"--policy {name!r} is neither a baseline ({', '.join(BASELINES)}, ppo) "
-            "nor an existing model file"
-        )
-    return SB3Policy(path)
-
-
-def run_episodes(
-    policy: Policy,
-    episodes: int,
-    seed: int,
-    env_kwargs: dict[str, Any] | None = None,
-    progress: bool = True,
-    reset_options: dict[str, Any] | None = None,
-) -> list[EpisodeResult]:
-    """Run ``episodes`` episodes of ``policy`` on scenes drawn from ``seed``.
-
-    ``reset_options`` go to every ``env.reset`` (a replay starts where the recording did).
-    """
-    register_envs()
-    env = gym.make(ENV_ID, **(env_kwargs or {}))
-    results = []
-    try:
-        for ep_seed in progress_bar(
-            episode_seeds(seed, episodes), desc=policy.name, enabled=progress
-        ):
-            obs, info = env.reset(seed=ep_seed, options=reset_options)
-            policy.reset(env.unwrapped, np.random.default_rng(ep_seed))  # type: ignore[arg-type]
-            total, steps, done = 0.0, 0, False
-            while not done:
-                obs, reward, terminated, truncated, info = env.step(policy(obs))
-                total, steps, done = total + float(reward), steps + 1, terminated or truncated
-            # A replayed recording has no ground truth: its info holds no scores (zeros).
-            results.append(
-                EpisodeResult(
-                    info.get("n_obstacles", 0),
-                    info.get("resolved", 0),
-                    info.get("shadowed_at_start", 0),
-                    info.get("shadowed_resolved", 0),
-                    info.get("false_positives", 0),
-                    bool(info.get("exact_map", False)),
-                    info["moves"],
-                    steps,
-                    total,
-                )
-            )
-    finally:
-        env.close()
-    return results
-
-
-def summarise(results: list[EpisodeResult]) -> dict[str, float | int]:
-    """The evaluation metrics over episodes.
-
-    ``f1`` is obstacle-level and micro-averaged: TP resolved obstacles, FN unresolved ones,
-    FP false-positive map cells.
-    """
-    n = len(results)
-    tp = sum(r.resolved for r in results)
-    fn = sum(r.n_obstacles - r.resolved for r in results)
-    fp = sum(r.false_positives for r in results)
-    shadowed = sum(r.shadowed_at_start for r in results)
-    return {
-        "episodes": n,
-        "shadowed_resolved_rate": sum(r.shadowed_resolved for r in results) / shadowed
-        if shadowed
-        else float("nan"),
-        "resolved_rate": tp / (tp + fn) if tp + fn else float("nan"),
-        "exact_map_rate": sum(r.exact_map for r in results) / n if n else float("nan"),
-        "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else float("nan"),
-        "fp_per_episode": fp / n if n else float("nan"),
-        "moves_mean": sum(r.moves for r in results) / n if n else float("nan"),
-        "steps_mean": sum(r.steps for r in results) / n if n else float("nan"),
-        "reward_mean": sum(r.reward for r in results) / n if n else float("nan"),
-        "shadowed_at_start": shadowed,
-    }
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `sonar-env evaluate` for v1 and later (v0 runs ignore them)."""
+    parser.add_argument(
+        "--task", default="cluster", help="v1 task: cluster, multi or room (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--split", choices=["train", "test"], default="test", help="v1 split (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--randomize",
+        action="store_true",
+        default=None,
+        help="v1: force domain randomisation on (default: the split's, on for test)",
+    )
+    parser.add_argument(
+        "--pose-noise",
+        default=None,
+        metavar="METRES,DEGREES",
+        help="v1: odometry noise per move, e.g. 0.01,2 (default: the split's randomisation)",
+    )
 
 
 def evaluate(
     policy: str,
+    task: str,
+    split: str,
     episodes: int,
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
-    progress: bool = True,
     reset_options: dict[str, Any] | None = None,
+    version: str = "v1",
 ) -> dict[str, Any]:
-    """Evaluate ``policy`` and return the JSON-ready summary."""
+    """Evaluate ``policy`` on ``task``/``split`` of SonarMapping ``version``; a JSON summary.
+
+    Raises:
+        ValueError: On a bad episode count, task or policy.
+    """
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
-    pol = make_policy(policy)
-    results = run_episodes(pol, episodes, seed, env_kwargs, progress, reset_options)
+    import sonar_env
+
+    if task not in sonar_env.TASKS:
+        raise ValueError(f"--task must be one of {sorted(sonar_env.TASKS)}, got {task!r}")
+    kwargs = env_kwargs or {}
+    eps = run_episodes(
+        policy, task, episode_seeds(seed, episodes), split, kwargs, reset_options, version
+    )
     return {
         "policy": policy,
         "seed": seed,
-        "env": ENV_ID,
+        "env": env_id(version),
+        "task": task,
+        "split": split,
         # A backend object (a replay) is named, not serialised.
         "env_kwargs": {
-            k: v if isinstance(v, (str, int, float, bool, type(None))) else repr(v)
-            for k, v in (env_kwargs or {}).items()
+            k: list(v)
+            if isinstance(v, tuple)
+            else v
+            if isinstance(v, (str, int, float, bool))
+            else repr(v)
+            for k, v in kwargs.items()
         },
-        **summarise(results),
-        "per_episode": [asdict(r) for r in results],
+        **summarise(eps, seed),
+        "per_episode": [asdict(e) for e in eps],
     }
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """CLI arguments of `sonar-env evaluate`."""
-    parser.add_argument(
-        "--policy",
-        required=True,
-        help="static, random, heuristic, nbv, openloop, ppo (the shipped model), ppo_infogain, "
-        "expert (v1: the privileged ceiling, simulator only) or a model path (required)",
-    )
-    parser.add_argument(
-        "--episodes", type=int, default=200, help="episodes to run (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--seed",
-        type=int,
-        default=2026,
-        help="held-out scene seed, never a training seed (default: %(default)s)",
-    )
-    parser.add_argument("--json", type=Path, help="write the summary here (default: not written)")
-    parser.add_argument(
-        "--difficulty",
-        default="medium",
-        choices=["easy", "medium", "hard"],
-        help="scenario difficulty (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--backend",
-        default="sim",
-        help="sim (the simulator) or replay:RUN.h5 (a `sonar-env record` recording, replayed "
-        "in order; run the recorded policy, episodes and seed) (default: %(default)s)",
-    )
-    from agents.evaluate_v1 import add_v1_arguments
-
-    add_v1_arguments(parser)
-
-
 def run(args: argparse.Namespace) -> int:
-    """Run `sonar-env evaluate`."""
-    single_thread_blas()
-    if args.env == "v1":
-        from agents.evaluate_v1 import run_v1
-
-        return run_v1(args)
-    env_kwargs: dict[str, Any] = {"difficulty": args.difficulty}
+    """Run `sonar-env evaluate` on v1 or later."""
+    kwargs: dict[str, Any] = {}
+    if args.randomize:
+        kwargs["randomize"] = True
+    noise = parse_pose_noise(args.pose_noise)
+    if noise is not None:
+        kwargs["pose_noise"] = noise
     backend, reset_options = backend_kwargs(args.backend)
-    env_kwargs.update(backend)
-    out = evaluate(args.policy, args.episodes, args.seed, env_kwargs, reset_options=reset_options)
+    kwargs.update(backend)
+    out = evaluate(
+        args.policy,
+        args.task,
+        args.split,
+        args.episodes,
+        args.seed,
+        kwargs,
+        reset_options,
+        args.env,
+    )
     report(out, args.json)
     return 0
+
+
+# The names of v1's first release, before versions became data (one version more).
+__getattr__ = deprecated_aliases(
+    __name__, {"evaluate_v1": "evaluate", "run_v1": "run", "add_v1_arguments": "add_arguments"}
+)

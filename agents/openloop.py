@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from sonar_env.robot import ActionV1
+from sonar_env.robot import Command
 
 
 def plan_scores(
@@ -45,7 +45,7 @@ def plan_scores(
             res = np.zeros(episodes)
             sh = np.zeros(episodes)
             for t in range(len(plan) + 1):
-                a = plan[t] if t < len(plan) else int(ActionV1.STOP)
+                a = plan[t] if t < len(plan) else int(Command.STOP)
                 _, _, term, trunc, info = venv.step(np.full(episodes, a))
                 now = (term | trunc) & ~ended
                 exact[now] = info["exact_map"][now]
@@ -64,7 +64,7 @@ def search(
     task: str, episodes: int = 32, length: int = 6, beam: int = 3, seed: int = 0
 ) -> dict[str, Any]:
     """Beam search for the best plan of at most ``length`` moves on ``task``'s train split."""
-    moves = [int(a) for a in ActionV1 if a != ActionV1.STOP]
+    moves = [int(a) for a in Command if a != Command.STOP]
     started = time.time()
     frontier: list[list[int]] = [[]]
     best_plan: list[int] = []
@@ -78,7 +78,7 @@ def search(
             best, best_plan = scores[order[0]], candidates[order[0]]
     return {
         "plan": best_plan,
-        "plan_names": [ActionV1(a).name for a in best_plan],
+        "plan_names": [Command(a).name for a in best_plan],
         "train_exact_map_rate": best[0],
         "train_shadowed_resolved_rate": best[1],
         "episodes": episodes,
@@ -90,7 +90,7 @@ def search(
 
 def main(argv: list[str] | None = None) -> int:
     """Search one task's plan and store it in ``agents/policies/openloop.json``."""
-    from agents.policies_v1 import OPENLOOP_PLANS
+    from agents.policies import OPENLOOP_PLANS
     from sonar_env.blas import single_thread_blas
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

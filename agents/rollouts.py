@@ -13,9 +13,11 @@ from typing import Any
 
 import numpy as np
 
+from sonar_env.deprecation import deprecated_aliases
+
 
 @dataclass
-class EpisodeV1:
+class Episode:
     """One v1 episode's end state (from the last step's info) and its cost."""
 
     seed: int
@@ -34,7 +36,7 @@ class EpisodeV1:
     @classmethod
     def from_info(
         cls, seed: int, info: dict[str, Any], reward: float, actions: list[int]
-    ) -> EpisodeV1:
+    ) -> Episode:
         """The episode ending with ``info`` (the last step's), its return and its actions."""
         return cls(
             int(seed),
@@ -59,7 +61,7 @@ def backend_kwargs(spec: str) -> tuple[dict[str, Any], dict[str, Any] | None]:
         ValueError: On any other text.
     """
     if spec.startswith("replay:"):
-        from sonar_env.backends.replay import replay_env_kwargs
+        from sonar_env.envs.replay import replay_env_kwargs
 
         return replay_env_kwargs(spec[len("replay:") :])
     if spec != "sim":
@@ -86,30 +88,34 @@ def parse_pose_noise(text: str | None) -> tuple[float, float] | None:
     return (m, d)
 
 
-def run_episodes_v1(
+def run_episodes(
     policy: str,
     task: str,
     seeds: list[int],
     split: str = "test",
     env_kwargs: dict[str, Any] | None = None,
     reset_options: dict[str, Any] | None = None,
-) -> list[EpisodeV1]:
+    version: str = "v1",
+) -> list[Episode]:
     """Play ``policy`` on ``task``'s ``split`` for one episode per reset seed.
 
-    ``reset_options`` go to every ``reset`` (a replay's recorded start pose).
+    ``reset_options`` go to every ``reset`` (a replay's recorded start pose); ``version``
+    is the SonarMapping version (v1 or later).
     """
     import gymnasium as gym
 
-    from agents.policies_v1 import load_policy
+    from agents.policies import load_policy
     from sonar_env.backends.simulated import SimulatedBackend
-    from sonar_env.envs import ENV_ID_V1, register_envs
+    from sonar_env.envs import env_id, register_envs
 
     register_envs()
-    env = gym.make(ENV_ID_V1, task=task, split=split, **(env_kwargs or {}))
+    if version == "v0":
+        raise ValueError("SonarMapping-v0 has its own evaluation: run it with --env v0 alone")
+    env = gym.make(env_id(version), task=task, split=split, **(env_kwargs or {}))
     expert = None
     if policy == "expert":
         # The privileged ceiling: it plans from the simulator's ground truth.
-        from agents.expert_v1 import PrivilegedExpertV1
+        from agents.expert import PrivilegedExpert
 
         if not isinstance(getattr(env.unwrapped, "backend", None), SimulatedBackend):
             env.close()
@@ -117,7 +123,7 @@ def run_episodes_v1(
                 "--policy expert reads the simulator's ground truth: it runs on the simulator "
                 "only (use --backend sim)"
             )
-        expert = PrivilegedExpertV1()
+        expert = PrivilegedExpert()
     else:
         pol = load_policy(policy, task=task)
         if hasattr(pol, "policy"):  # an SB3 model: one small forward pass per step
@@ -141,7 +147,7 @@ def run_episodes_v1(
                 total += float(r)
                 if term or trunc:
                     break
-            out.append(EpisodeV1.from_info(s, info, total, actions))
+            out.append(Episode.from_info(s, info, total, actions))
     finally:
         env.close()
     return out
@@ -203,7 +209,7 @@ def ratio_ci(num: list[float], den: list[float], seed: int = 0) -> list[float]:
     return [float("nan"), float("nan")]
 
 
-def summarise_v1(episodes: list[EpisodeV1], seed: int = 0) -> dict[str, Any]:
+def summarise(episodes: list[Episode], seed: int = 0) -> dict[str, Any]:
     """The benchmark's metrics over episodes.
 
     ``f1`` is pole-level, micro-averaged over episodes: TP matched poles, FN unmatched
@@ -259,3 +265,10 @@ def report(out: dict[str, Any], json_path: Path | None) -> None:
     if json_path:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(out, indent=2))
+
+
+# The names of v1's first release, before versions became data (one version more).
+__getattr__ = deprecated_aliases(
+    __name__,
+    {"EpisodeV1": "Episode", "run_episodes_v1": "run_episodes", "summarise_v1": "summarise"},
+)

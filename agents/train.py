@@ -1,345 +1,330 @@
-"""Train a repositioning policy: `sonar-env train --algo ppo --timesteps N --n-envs K --out DIR`.
+"""Train PPO on SonarMapping-v1: `sonar-env train --env v1 --task T [--reward R] ...`.
 
-stable-baselines3 on vectorised copies of ``sonar_env/SonarMapping-v0``, with held-out
-evaluation during training, checkpoints (and ``--resume``), TensorBoard logs, a progress
-bar, and every seed written to ``DIR/run.json`` so that a run can be repeated.
+stable-baselines3 PPO on :func:`agents.make_vec_env` (the SB3 adapter of the batched env),
+optionally warm-started by behaviour cloning of a baseline (``[bc]`` in the config): the
+policy learns the teacher's actions and the value head its discounted returns on
+``bc.transitions`` steps of the train split, then PPO fine-tunes. Every run writes
+``DIR/model.zip``, ``DIR/run.json`` (config, seeds, wall time, steps, time to target) and
+``DIR/curve.json`` (the training episodes' exact-map and shadowed-resolved rates against
+timesteps, the learning curve).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import platform
 import sys
 import time
 import tomllib
+from collections import deque
 from pathlib import Path
 from typing import Any
 
-from agents.models import load_model
-from agents.seeding import episode_seeds
-from sonar_env.blas import single_thread_blas
-from sonar_env.progress import progress_bar, progress_enabled
+import numpy as np
 
-#: Algorithms by name, one dict (SB3's ``policy_aliases`` style).
-ALGORITHMS = ("ppo", "dqn")
-DEFAULT_CONFIGS = {a: Path(__file__).parent / "configs" / f"{a}.toml" for a in ALGORITHMS}
+from sonar_env.deprecation import deprecated_aliases
+from sonar_env.envs import ENV_ID_V1
+
+#: The checked-in default config of `train --env v1`.
+DEFAULT_CONFIG_V1 = Path(__file__).parent / "configs" / "ppo_v1.toml"
 
 
-def load_config(path: Path | None, algo: str) -> dict[str, Any]:
-    """Read a TOML training config (the algorithm's checked-in default when ``path`` is None)."""
-    path = path or DEFAULT_CONFIGS[algo]
+def load_config(path: Path | None) -> dict[str, Any]:
+    """Read a v1 training config (TOML; the checked-in default when ``path`` is None).
+
+    Raises:
+        ValueError: If the file is missing or not TOML.
+    """
+    path = path or DEFAULT_CONFIG_V1
     try:
-        cfg = tomllib.loads(Path(path).read_text())
+        return tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
         raise ValueError(f"--config {path}: no such file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"--config {path} is not valid TOML: {exc}") from None
-    if cfg.get("algo", algo) != algo:
-        raise ValueError(f"--config {path} is for algo {cfg['algo']!r}, not {algo!r}")
-    return cfg
 
 
-def make_vec_env(n_envs: int, seed: int, env_kwargs: dict[str, Any], kind: str = "dummy") -> Any:
-    """SB3 vector env of ``n_envs`` monitored copies, env ``i`` seeded ``seed + i``."""
-    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+def collect_demonstrations(
+    teacher: Any, venv: Any, transitions: int, gamma: float
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, dict[str, float]]:
+    """Roll ``teacher`` out on ``venv`` (an SB3 VecEnv) for ``transitions`` steps.
 
-    from sonar_env.envs import ENV_ID, register_envs
+    Returns:
+        Observations, the teacher's actions, each step's discounted return to the end of
+        its episode (steps of episodes cut off by the budget are dropped), and the
+        teacher's episode stats.
+    """
+    n = venv.num_envs
+    obs = venv.reset()
+    start = np.ones(n, dtype=bool)
+    per_env: list[list[tuple[dict[str, np.ndarray], int, float]]] = [[] for _ in range(n)]
+    kept_obs: list[dict[str, np.ndarray]] = []
+    kept_act: list[int] = []
+    kept_ret: list[float] = []
+    exact: list[float] = []
+    steps = 0
+    while steps < transitions:
+        actions, _ = teacher.predict(obs, episode_start=start)
+        nxt, rewards, dones, infos = venv.step(actions)
+        for i in range(n):
+            per_env[i].append(
+                ({k: v[i] for k, v in obs.items()}, int(actions[i]), float(rewards[i]))
+            )
+            if dones[i]:
+                ret = 0.0
+                rets = []
+                for _, _, r in reversed(per_env[i]):
+                    ret = r + gamma * ret
+                    rets.append(ret)
+                for (o, a, _), g in zip(per_env[i], reversed(rets), strict=True):
+                    kept_obs.append(o)
+                    kept_act.append(a)
+                    kept_ret.append(g)
+                per_env[i] = []
+                exact.append(float(bool(infos[i].get("exact_map"))))
+        steps += n
+        start = dones
+        obs = nxt
+    stacked = {k: np.stack([o[k] for o in kept_obs]) for k in kept_obs[0]}
+    stats = {"teacher_episodes": len(exact), "teacher_exact_map_rate": float(np.mean(exact))}
+    return stacked, np.asarray(kept_act), np.asarray(kept_ret, dtype=np.float32), stats
 
-    register_envs()
-    if kind not in ("dummy", "subproc"):
-        raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {kind!r}")
-    cls: type[DummyVecEnv] | type[SubprocVecEnv] = DummyVecEnv if kind == "dummy" else SubprocVecEnv
-    return sb3_make_vec_env(
-        ENV_ID, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=cls
-    )
+
+def behaviour_clone(
+    model: Any,
+    obs: dict[str, np.ndarray],
+    actions: np.ndarray,
+    returns: np.ndarray,
+    epochs: int,
+    batch_size: int,
+    seed: int,
+    lr: float = 1e-3,
+    value_weight: float = 0.05,
+) -> list[dict[str, float]]:
+    """Fit the policy to the teacher's actions, and (weakly) the value head to its returns.
+
+    The value term is kept small: the features are shared, and a value loss on returns of
+    several units would otherwise drown the cross-entropy (a first try did: the cloned
+    policy played one action whatever it saw).
+
+    Returns:
+        Per epoch: the mean cross-entropy, value loss and action accuracy.
+    """
+    import torch
+    from stable_baselines3.common.utils import obs_as_tensor
+
+    policy = model.policy
+    optimiser = torch.optim.Adam(policy.parameters(), lr=lr)
+    rng = np.random.default_rng(seed)
+    history = []
+    n = len(actions)
+    for _ in range(epochs):
+        order = rng.permutation(n)
+        ce_sum = v_sum = hits = 0.0
+        for lo in range(0, n, batch_size):
+            idx = order[lo : lo + batch_size]
+            batch = obs_as_tensor({k: v[idx] for k, v in obs.items()}, policy.device)
+            act = torch.as_tensor(actions[idx], device=policy.device)
+            ret = torch.as_tensor(returns[idx], device=policy.device)
+            dist = policy.get_distribution(batch)
+            ce = -dist.log_prob(act).mean()
+            value = policy.predict_values(batch).flatten()
+            vloss = torch.nn.functional.mse_loss(value, ret)
+            loss = ce + value_weight * vloss
+            optimiser.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), 0.5)
+            optimiser.step()
+            ce_sum += ce.item() * len(idx)
+            v_sum += vloss.item() * len(idx)
+            hits += float((dist.distribution.probs.argmax(dim=1) == act).sum())
+        history.append({"cross_entropy": ce_sum / n, "value_loss": v_sum / n, "accuracy": hits / n})
+    return history
 
 
-def _held_out_eval_callback() -> Any:
-    from stable_baselines3.common.callbacks import EvalCallback
-
-    class HeldOutEvalCallback(EvalCallback):
-        """EvalCallback on the same held-out scenes at every evaluation (a fair curve)."""
-
-        def __init__(self, eval_env: Any, scene_seed: int, **kwargs: Any) -> None:
-            super().__init__(eval_env, **kwargs)
-            self.scene_seed = scene_seed
-
-        def _on_step(self) -> bool:
-            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
-                self.eval_env.seed(self.scene_seed)
-            return super()._on_step()
-
-    return HeldOutEvalCallback
-
-
-def _progress_callback(total: int) -> Any:
-    """A plain tqdm bar of timesteps (SB3's own needs rich), off when stderr is no terminal."""
+def _curve_callback(target: float, window: int) -> Any:
     from stable_baselines3.common.callbacks import BaseCallback
 
-    class ProgressCallback(BaseCallback):
-        """Advances one bar by the vector env's width at every step."""
+    class EpisodeCurve(BaseCallback):
+        """The training episodes' map quality against timesteps (rolling ``window``)."""
 
-        def _on_training_start(self) -> None:
-            self.bar = progress_bar(total=total, desc="training", leave=True)
+        def __init__(self) -> None:
+            super().__init__()
+            self.exact: deque[float] = deque(maxlen=window)
+            self.shadow: deque[tuple[int, int]] = deque(maxlen=window)
+            self.moves: deque[int] = deque(maxlen=window)
+            self.points: list[dict[str, float]] = []
+            self.time_to_target: dict[str, float] | None = None
+            self.started = time.time()
 
         def _on_step(self) -> bool:
-            self.bar.update(self.training_env.num_envs)
+            for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
+                if not done:
+                    continue
+                self.exact.append(float(bool(info.get("exact_map"))))
+                self.shadow.append(
+                    (int(info.get("shadowed_resolved", 0)), int(info.get("shadowed_at_start", 0)))
+                )
+                self.moves.append(int(info.get("moves", 0)))
             return True
 
-        def _on_training_end(self) -> None:
-            self.bar.close()
+        def _on_rollout_end(self) -> None:
+            if len(self.exact) < window // 2:
+                return
+            sh = sum(b for _, b in self.shadow)
+            point = {
+                "timesteps": float(self.num_timesteps),
+                "wall_seconds": round(time.time() - self.started, 1),
+                "exact_map_rate": float(np.mean(self.exact)),
+                "shadowed_resolved_rate": sum(a for a, _ in self.shadow) / sh if sh else 0.0,
+                "moves_mean": float(np.mean(self.moves)),
+            }
+            self.points.append(point)
+            self.logger.record("map/exact_map_rate", point["exact_map_rate"])
+            self.logger.record("map/shadowed_resolved_rate", point["shadowed_resolved_rate"])
+            if self.time_to_target is None and point["exact_map_rate"] >= target:
+                self.time_to_target = {
+                    "timesteps": point["timesteps"],
+                    "wall_seconds": point["wall_seconds"],
+                }
 
-    return ProgressCallback()
-
-
-def build_model(algo: str, env: Any, cfg: dict[str, Any], out: Path, seed: int) -> Any:
-    """A fresh SB3 model for ``algo`` with the config's hyper-parameters."""
-    from stable_baselines3 import DQN, PPO
-
-    from agents.features import MapFeatures
-
-    pol = cfg.get("policy", {})
-    policy_kwargs = {
-        "features_extractor_class": MapFeatures,
-        "features_extractor_kwargs": {"features_dim": int(pol.get("features_dim", 128))},
-        "net_arch": list(pol.get("net_arch", [128, 128])),
-    }
-    cls: type[PPO] | type[DQN] = DQN if algo == "dqn" else PPO
-    return cls(
-        "MultiInputPolicy",
-        env,
-        seed=seed,
-        verbose=0,
-        tensorboard_log=str(out / "tb"),
-        policy_kwargs=policy_kwargs,
-        device="cpu",
-        **cfg.get("hyperparameters", {}),
-    )
-
-
-def latest_checkpoint(out: Path) -> Path | None:
-    """The newest checkpoint in ``out/checkpoints``, if any."""
-    ckpts = sorted(
-        (out / "checkpoints").glob("model_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])
-    )
-    return ckpts[-1] if ckpts else None
+    return EpisodeCurve()
 
 
 def train(
-    algo: str,
-    timesteps: int | None,
-    n_envs: int | None,
+    task: str,
     out: Path,
+    reward: str | None = None,
+    timesteps: int | None = None,
+    n_envs: int | None = None,
     config: Path | None = None,
-    resume: bool = False,
     seed: int | None = None,
+    workers: int | None = None,
     progress: bool = True,
+    init: Path | None = None,
 ) -> Path:
-    """Train and save ``out/model.zip``; return its path."""
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    """Train PPO on ``task``'s train split; save ``out/model.zip`` and its run record.
 
-    HeldOutEvalCallback = _held_out_eval_callback()
-
-    if algo not in ALGORITHMS:
-        raise ValueError(f"--algo must be one of {ALGORITHMS}, got {algo!r}")
-    cfg = load_config(config, algo)
-    timesteps = int(cfg.get("timesteps", 100_000) if timesteps is None else timesteps)
-    n_envs = int(cfg.get("n_envs", 8) if n_envs is None else n_envs)
-    seed = int(cfg.get("seed", 0) if seed is None else seed)
-    if timesteps < 1 or n_envs < 1:
-        raise ValueError("--timesteps and --n-envs must be positive")
-    env_kwargs = dict(cfg.get("env", {}))
-    out.mkdir(parents=True, exist_ok=True)
+    Raises:
+        ValueError: On an unknown task or a bad config value.
+    """
     import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
 
-    # One intra-op thread by default: the networks are small, and two OpenMP threads
-    # spin-waiting against the envs on a 2-core machine ran PPO at 45 instead of 380 fps.
+    import sonar_env
+    from agents.sb3.features import MapFeatures
+    from agents.sb3.vec_env import make_vec_env
+
+    if task not in sonar_env.TASKS:
+        raise ValueError(f"--task must be one of {sorted(sonar_env.TASKS)}, got {task!r}")
+    cfg = load_config(config)
+    reward = reward or str(cfg.get("reward", "shadow"))
+    timesteps = int(cfg.get("timesteps", 100_000) if timesteps is None else timesteps)
+    n_envs = int(cfg.get("n_envs", 16) if n_envs is None else n_envs)
+    workers = int(cfg.get("workers", 1) if workers is None else workers)
+    seed = int(cfg.get("seed", 0) if seed is None else seed)
+    if timesteps < 0 or n_envs < 1:
+        raise ValueError("--timesteps must be >= 0 and --n-envs positive")
     torch.set_num_threads(int(cfg.get("torch_threads", 1)))
-
-    env = make_vec_env(n_envs, seed, env_kwargs, cfg.get("vec_env", "dummy"))
-    # Held-out scenes during training: the eval env's seed is far from the training seeds.
-    eval_seed = int(cfg.get("eval_seed", 777))
-    eval_scene_seed = episode_seeds(eval_seed, 1)[0]
-    eval_env = make_vec_env(1, eval_scene_seed, env_kwargs)
-    ckpt = latest_checkpoint(out) if resume else None
-    if resume and ckpt is None:
-        raise ValueError(
-            f"--resume: no checkpoint in {out / 'checkpoints'}; train without --resume first"
-        )
-    model = load_model(ckpt, env) if ckpt else build_model(algo, env, cfg, out, seed)
-    every = max(int(cfg.get("eval_every", 20_000)) // n_envs, 1)
-    callbacks = CallbackList(
-        [
-            CheckpointCallback(
-                max(int(cfg.get("checkpoint_every", 50_000)) // n_envs, 1),
-                str(out / "checkpoints"),
-                "model",
-            ),
-            HeldOutEvalCallback(
-                eval_env,
-                eval_scene_seed,
-                n_eval_episodes=int(cfg.get("eval_episodes", 50)),
-                eval_freq=every,
-                log_path=str(out / "eval"),
-                best_model_save_path=str(out / "best"),
-                deterministic=True,
-                verbose=0,
-            ),
-        ]
+    torch.manual_seed(seed)
+    out.mkdir(parents=True, exist_ok=True)
+    env_kwargs = {"task": task, "split": "train", "reward": reward, **cfg.get("env", {})}
+    venv = VecMonitor(make_vec_env(ENV_ID_V1, n_envs, seed=seed, workers=workers, **env_kwargs))
+    pol = cfg.get("policy", {})
+    model = PPO(
+        "MultiInputPolicy",
+        venv,
+        seed=seed,
+        verbose=0,
+        device="cpu",
+        tensorboard_log=str(out / "tb"),
+        policy_kwargs={
+            "features_extractor_class": MapFeatures,
+            "features_extractor_kwargs": {"features_dim": int(pol.get("features_dim", 128))},
+            "net_arch": list(pol.get("net_arch", [128, 128])),
+        },
+        **cfg.get("hyperparameters", {}),
     )
+    if init is not None:
+        # Fine-tune a saved model (its weights and optimiser; this run's hyper-parameters).
+        model.set_parameters(str(init), exact_match=True, device="cpu")
     started = time.time()
-    # SB3 counts total_timesteps from where a resumed model stands: train up to the total.
-    remaining = timesteps - (model.num_timesteps if ckpt else 0)
-    if remaining < 1:
-        raise ValueError(
-            f"--resume: the checkpoint is at {model.num_timesteps} steps, already >= --timesteps "
-            f"{timesteps}; ask for a larger total"
+    record: dict[str, Any] = {"bc": None, "init": str(init) if init else None}
+    bc = cfg.get("bc", {})
+    if bc.get("teacher") and init is None:
+        from agents.policies import load_policy
+
+        if bc.get("demos"):
+            # Demonstrations saved by an earlier run (DIR/demonstrations.npz).
+            with np.load(bc["demos"]) as d:
+                obs = {k[4:]: d[k] for k in d.files if k.startswith("obs_")}
+                acts, rets = d["actions"], d["returns"]
+                stats = {"teacher_episodes": -1, "teacher_exact_map_rate": float("nan")}
+        else:
+            teacher = load_policy(str(bc["teacher"]), task=task)
+            demo_env = make_vec_env(ENV_ID_V1, n_envs, seed=seed + 10_000, **env_kwargs)
+            obs, acts, rets, stats = collect_demonstrations(
+                teacher, demo_env, int(bc.get("transitions", 20_000)), float(model.gamma)
+            )
+            demo_env.close()
+            arrays: dict[str, Any] = {"actions": acts, "returns": rets}
+            arrays.update({f"obs_{k}": v for k, v in obs.items()})
+            np.savez_compressed(out / "demonstrations.npz", **arrays)
+        losses = behaviour_clone(
+            model,
+            obs,
+            acts,
+            rets,
+            int(bc.get("epochs", 10)),
+            int(bc.get("batch_size", 256)),
+            seed,
+            float(bc.get("lr", 1e-3)),
+            float(bc.get("value_weight", 0.05)),
         )
-    if progress_enabled(progress):
-        callbacks.callbacks.append(_progress_callback(remaining))
-    model.learn(
-        total_timesteps=remaining,
-        callback=callbacks,
-        progress_bar=False,
-        reset_num_timesteps=not resume,
-        tb_log_name=algo,
-    )
+        model.save(out / "bc_model.zip")  # the cloned policy alone, before PPO
+        record["bc"] = {
+            **stats,
+            "teacher": bc["teacher"],
+            "transitions": len(acts),
+            "demo_seed": seed + 10_000,
+            "epochs": [{k: round(v, 4) for k, v in e.items()} for e in losses],
+            "wall_seconds": round(time.time() - started, 1),
+        }
+    curve = _curve_callback(float(cfg.get("target_exact_map_rate", 0.8)), 200)
+    if timesteps > 0:
+        model.learn(total_timesteps=timesteps, callback=curve, progress_bar=progress)
     path = out / "model.zip"
     model.save(path)
-    record = {
-        "algo": algo,
-        "timesteps": timesteps,
-        "n_envs": n_envs,
-        "seed": seed,
-        "train_env_seeds": [seed + i for i in range(n_envs)],
-        "eval_seed": eval_seed,
-        "env_kwargs": env_kwargs,
-        "config": cfg,
-        "wall_seconds": round(time.time() - started, 1),
-        "resumed_from": str(ckpt) if ckpt else None,
-        "command": " ".join(["sonar-env", *sys.argv[1:]])
-        if sys.argv and "sonar-env" in sys.argv[0]
-        else None,
-        "python": platform.python_version(),
-    }
+    record.update(
+        {
+            "algo": "ppo",
+            "env": ENV_ID_V1,
+            "task": task,
+            "reward": reward,
+            "timesteps": timesteps,
+            "n_envs": n_envs,
+            "workers": workers,
+            "seed": seed,
+            "train_env_seeds": f"sub-env i of the adapter: {seed} + i, then SB3 auto-resets",
+            "env_kwargs": env_kwargs,
+            "config": cfg,
+            "wall_seconds": round(time.time() - started, 1),
+            "time_to_target": curve.time_to_target,
+            "target_exact_map_rate": float(cfg.get("target_exact_map_rate", 0.8)),
+            "command": " ".join(["sonar-env", *sys.argv[1:]])
+            if sys.argv and "sonar-env" in sys.argv[0]
+            else None,
+            "python": platform.python_version(),
+            "cpu": platform.processor() or platform.machine(),
+        }
+    )
     (out / "run.json").write_text(json.dumps(record, indent=2))
-    path.with_suffix(".json").write_text(json.dumps({"algo": algo, "seed": seed}, indent=2))
-    env.close()
-    eval_env.close()
+    (out / "curve.json").write_text(json.dumps(curve.points, indent=2))
+    path.with_suffix(".json").write_text(json.dumps({"algo": "ppo", "seed": seed}, indent=2))
+    venv.close()
     return path
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """CLI arguments of `sonar-env train`."""
-    parser.add_argument(
-        "--algo",
-        choices=[*ALGORITHMS, "rllib-ppo"],
-        default="ppo",
-        help="algorithm; rllib-ppo: RLlib's PPO on the v1 env, needs .[ray] (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--env",
-        choices=["v0", "v1"],
-        default="v0",
-        help="v0: SonarMapping-v0; v1: SonarMapping-v1, one --task (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--task", default="cluster", help="v1 task: cluster, multi or room (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--reward",
-        choices=["shadow", "infogain"],
-        help="v1 reward (default: the config's, shadow)",
-    )
-    parser.add_argument(
-        "--workers", type=int, help="v1: processes of the batched env (default: the config's)"
-    )
-    parser.add_argument(
-        "--ray-address",
-        default=None,
-        help="rllib-ppo: Ray cluster address, e.g. auto (default: a local Ray on this machine)",
-    )
-    parser.add_argument(
-        "--iterations", type=int, default=10, help="rllib-ppo: training iterations (default: 10)"
-    )
-    parser.add_argument(
-        "--init",
-        type=Path,
-        default=None,
-        help="v1: fine-tune this saved model instead of cloning a teacher (default: none)",
-    )
-    parser.add_argument(
-        "--timesteps", type=int, help="total environment steps (default: the config's)"
-    )
-    parser.add_argument("--n-envs", type=int, help="parallel envs (default: the config's)")
-    parser.add_argument(
-        "--out",
-        type=Path,
-        required=True,
-        help="run directory for the model, checkpoints and logs (required)",
-    )
-    parser.add_argument(
-        "--config", type=Path, help="TOML hyper-parameters (default: agents/configs/ALGO.toml)"
-    )
-    parser.add_argument(
-        "--seed", type=int, help="override the config's seed (default: the config's)"
-    )
-    parser.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue from the newest checkpoint in --out (default: off)",
-    )
-    parser.add_argument(
-        "--no-progress",
-        action="store_true",
-        help="no progress bar (default: a bar when stderr is a terminal)",
-    )
-
-
-def run(args: argparse.Namespace) -> int:
-    """Run `sonar-env train`."""
-    single_thread_blas()
-    if args.algo == "rllib-ppo":
-        from agents.distributed import train_rllib
-
-        record = train_rllib(
-            args.task,
-            args.out,
-            args.reward or "shadow",
-            args.iterations,
-            args.ray_address,
-            0 if args.seed is None else args.seed,
-        )
-        print(f"saved {record['checkpoint']}")
-        return 0
-    if args.env == "v1":
-        from agents.train_v1 import train_v1
-
-        path = train_v1(
-            args.task,
-            args.out,
-            args.reward,
-            args.timesteps,
-            args.n_envs,
-            args.config,
-            args.seed,
-            args.workers,
-            not args.no_progress,
-            args.init,
-        )
-        print(f"saved {path}")
-        return 0
-    path = train(
-        args.algo,
-        args.timesteps,
-        args.n_envs,
-        args.out,
-        args.config,
-        args.resume,
-        args.seed,
-        not args.no_progress,
-    )
-    print(f"saved {path}")
-    return 0
+# The names of v1's first release, before versions became data (one version more).
+__getattr__ = deprecated_aliases(__name__, {"train_v1": "train", "load_config_v1": "load_config"})

@@ -33,10 +33,10 @@ from sonar_env.blas import single_thread_blas
 from sonar_env.envs.mujoco_mapping import v1_observation
 from sonar_env.integrations.diff_drive import DiffDrive, diff_drive_mjcf
 from sonar_env.integrations.mujoco import MujocoSonar, scene_to_mjcf
-from sonar_env.layouts import box_walls
-from sonar_env.mapping import WorldGrid
-from sonar_env.robot import ActionV1, target_v1
+from sonar_env.perception.mapping import WorldGrid
+from sonar_env.robot import Command, target_pose
 from sonar_env.tasks import V1_ROI
+from sonar_env.tasks.layouts import box_walls
 
 #: The room (1.8 x 1.6 m), its poles (from the start, the pole at (1.22, 1.0) hides behind
 #: the one at (1.15, 1.0)) and a box in a corner.
@@ -99,12 +99,12 @@ def run(policy_name: str, max_actions: int, out: Path, mcap: Path | None = None)
         obs = v1_observation(sonar.map, robot.odometry)
         action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
         start = False
-        a = ActionV1(int(np.asarray(action).reshape(-1)[0]))
+        a = Command(int(np.asarray(action).reshape(-1)[0]))
         actions.append(a.name)
-        if a is ActionV1.STOP:
+        if a is Command.STOP:
             break
-        if a is not ActionV1.ACQUIRE:
-            robot.drive_to(data, target_v1(robot.odometry, a), on_step=step)
+        if a is not Command.ACQUIRE:
+            robot.drive_to(data, target_pose(robot.odometry, a), on_step=step)
         path.append(robot.true_pose(data))
         odometry.append(robot.odometry)
     score = sonar.score(data, tolerance=0.03)
@@ -205,7 +205,7 @@ def compare(policy_name: str, task: str, split: str, episodes: int, seed: int) -
     """The policy in SonarMapping-v1 and in SonarMappingMujoco-v1 on the same layouts."""
     import gymnasium as gym
 
-    from agents.rollouts import EpisodeV1, summarise_v1
+    from agents.rollouts import Episode, summarise
     from agents.seeding import episode_seeds
 
     single_thread_blas()
@@ -229,9 +229,9 @@ def compare(policy_name: str, task: str, split: str, episodes: int, seed: int) -
                     break
             sim += info.get("sim_time", 0.0)
             error.append(float(np.hypot(*(info["pose"][:2] - info["true_pose"][:2]))))
-            eps.append(EpisodeV1.from_info(s, info, total, actions))
+            eps.append(Episode.from_info(s, info, total, actions))
         env.close()
-        m = summarise_v1(eps, seed)
+        m = summarise(eps, seed)
         print(
             f"  {env_id}: shadowed resolved {m['shadowed_resolved_rate']:.2f}, exact map "
             f"{m['exact_map_rate']:.2f} {m['exact_map_ci']}, F1 {m['f1']:.2f}, FP/episode "

@@ -11,7 +11,7 @@ import numpy as np
 from recon import RoiGrid
 from sonar_env import OccupancyMap, Pose, Scene, SimulatedBackend, SonarSensor, WorldGrid, score_map
 from sonar_env.acoustics import Medium, Rig
-from sonar_env.sensing import default_sensing_matrix, simulated_background
+from sonar_env.sensing.model import default_sensing_matrix, simulated_background
 
 
 def main() -> None:

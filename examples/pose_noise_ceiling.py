@@ -5,7 +5,7 @@ keeps each reading's detections, commanded motion and true pose, then rebuilds e
 episode's map from the *same* detections at other poses and scores it as the env does:
 
 * ``env``: the env's own estimate, odometry corrected by scan alignment
-  (``sonar_env.alignment``): what the policy mapped with;
+  (``sonar_env.perception.alignment``): what the policy mapped with;
 * ``previous``: the alignment as it was at commit 38a1e12, before its prior followed the
   odometry and widened with the moves since the last correction: a fixed prior of
   1.5 cm / 3 deg and a window of 2 cm / 8 deg. Its row is off-policy: the actions were
@@ -38,12 +38,12 @@ from numpy.typing import NDArray
 
 import sonar_env  # noqa: F401  (registers the envs)
 from agents import load_policy
-from agents.expert_v1 import PrivilegedExpertV1
+from agents.expert import PrivilegedExpert
 from agents.seeding import episode_seeds
 from sonar_env import Pose
-from sonar_env.alignment import PointAlignmentConfig, align_points
-from sonar_env.matching import blobs, match, wall_segments
-from sonar_env.robot import target_v1
+from sonar_env.perception.alignment import PointAlignmentConfig, align_points
+from sonar_env.perception.matching import blobs, match, wall_segments
+from sonar_env.robot import target_pose
 
 
 @dataclass
@@ -77,18 +77,18 @@ def record(env: gym.Env, policy: object, seed: int) -> Episode:
         if action == 0:  # STOP acquires nothing
             break
         moved = info["moves"] > moves  # a refused move leaves the bar where it was
-        keep(before.relative(target_v1(before, action)) if moved else (0.0, 0.0, 0.0))
+        keep(before.relative(target_pose(before, action)) if moved else (0.0, 0.0, 0.0))
         if terminated or truncated:
             break
     return ep
 
 
 class Expert:
-    """The privileged expert (``agents.expert_v1``) behind SB3's ``predict``: it reads ``env``."""
+    """The privileged expert (``agents.expert``) behind SB3's ``predict``: it reads ``env``."""
 
     def __init__(self, env: gym.Env) -> None:
         self.env = env
-        self.expert = PrivilegedExpertV1()
+        self.expert = PrivilegedExpert()
 
     def predict(self, obs: object, deterministic: bool = True) -> tuple[int, None]:
         """The expert's action for the env's current state (``obs`` is not needed)."""

@@ -1,6 +1,6 @@
 """What limits a v1 task: the privileged expert's scores, and whether it ever saw what it missed.
 
-Plays ``agents.expert_v1.PrivilegedExpertV1`` (it reads the ground truth) on a task's split
+Plays ``agents.expert.PrivilegedExpert`` (it reads the ground truth) on a task's split
 and splits its misses in two:
 
 * poles that never came into view unshadowed from any pose a reading was taken at (the
@@ -23,8 +23,8 @@ import gymnasium as gym
 import numpy as np
 
 import sonar_env  # noqa: F401  (registers the envs)
-from agents.expert_v1 import PrivilegedExpertV1
-from sonar_env.robot import ActionV1
+from agents.expert import PrivilegedExpert
+from sonar_env.robot import Command
 
 
 def main() -> None:
@@ -47,7 +47,7 @@ def main() -> None:
         kw["pose_noise"] = (metres, degrees)
     env = gym.make("sonar_env/SonarMapping-v1", **kw)
     u = env.unwrapped
-    expert = PrivilegedExpertV1()
+    expert = PrivilegedExpert()
     exact, fps, moves = [], [], []
     poles = seen_n = resolved_n = seen_resolved = 0
     for k in range(args.episodes):
@@ -56,7 +56,7 @@ def main() -> None:
         while True:
             action = expert.act(u)
             _, _, terminated, truncated, info = env.step(action)
-            if action != ActionV1.STOP:  # every other action ends with a reading
+            if action != Command.STOP:  # every other action ends with a reading
                 views.append(u.true_pose)
             if terminated or truncated:
                 break

@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 import sonar_env
-from sonar_env.envs.rendering_v1 import draw_axes
+from sonar_env.envs.rendering import draw_axes
 
 
 def main() -> None:

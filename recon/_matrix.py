@@ -32,7 +32,7 @@ def unwrap(H: SensingMatrix | NDArray) -> tuple[NDArray, RoiGrid | None, dict[st
         ValueError: If a plain H is not a finite, non-empty 2-D matrix.
     """
     if isinstance(H, SensingMatrix):
-        return H.H, H.grid, H._cache
+        return H.H, H.grid, H.cache
     cacheable = isinstance(H, np.ndarray) and (H.flags.c_contiguous or H.flags.f_contiguous)
     if cacheable:
         hit = _ARRAY_CACHES.get(id(H))

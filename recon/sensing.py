@@ -72,6 +72,11 @@ class SensingMatrix:
     # Per-matrix factorisations (Gram, SVD, OMP solvers), filled lazily by the solvers.
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
+    @property
+    def cache(self) -> dict[str, Any]:
+        """Derived arrays of this H (Gram matrix, factorisations) the solvers keep across calls."""
+        return self._cache
+
     def __post_init__(self) -> None:
         H = np.asarray(self.H)
         if H.ndim != 2:

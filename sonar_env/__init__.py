@@ -17,12 +17,12 @@ from sonar_env.acoustics import (
 )
 from sonar_env.backends.base import Acquisition, AcquisitionBackend
 from sonar_env.backends.simulated import SimulatedBackend
-from sonar_env.calibration import calibrate, model_sensing_matrix
 from sonar_env.envs import ENV_ID, ENV_ID_V1, SonarMappingEnv, register_envs
 from sonar_env.geometry import Pose
-from sonar_env.mapping import FusionConfig, OccupancyMap, WorldGrid, score_map
+from sonar_env.perception.mapping import FusionConfig, OccupancyMap, WorldGrid, score_map
+from sonar_env.perception.sensor import Reading, SonarSensor
 from sonar_env.scene import Cylinder, Scene, Wall
-from sonar_env.sensor import Reading, SonarSensor
+from sonar_env.sensing.calibration import calibrate, model_sensing_matrix
 from sonar_env.tasks import TASKS, TaskConfig, get_task
 
 register_envs()

@@ -92,3 +92,62 @@ class Pose:
 def wrap_angle(angle: float) -> float:
     """Wrap an angle to [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class WorldGrid:
+    """The world's cell grid.
+
+    Arrays over it have shape ``(ny, nx)``: row ``iy`` runs along world y, column ``ix``
+    along world x, so an image with origin at the lower left shows the world from above.
+
+    Attributes:
+        width: Extent along x, metres.
+        height: Extent along y, metres.
+        resolution: Cell size, metres.
+        origin: World (x, y) of the grid's lower-left corner, metres.
+    """
+
+    width: float = 1.0
+    height: float = 1.0
+    resolution: float = 0.025
+    origin: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height", "resolution"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"WorldGrid.{name} must be a positive number of metres, got {v}")
+        if self.resolution > min(self.width, self.height):
+            raise ValueError("WorldGrid.resolution is larger than the arena: no cell fits")
+        for name in ("width", "height"):
+            cells = getattr(self, name) / self.resolution
+            if abs(cells - round(cells)) > 1e-6:
+                raise ValueError(
+                    f"WorldGrid.{name} ({getattr(self, name)} m) must be a whole number of "
+                    f"cells of {self.resolution} m"
+                )
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(ny, nx)``."""
+        return (round(self.height / self.resolution), round(self.width / self.resolution))
+
+    @property
+    def centers(self) -> NDArray[np.float64]:
+        """World cell centres, shape (ny, nx, 2)."""
+        ny, nx = self.shape
+        xs = self.origin[0] + (np.arange(nx) + 0.5) * self.resolution
+        ys = self.origin[1] + (np.arange(ny) + 0.5) * self.resolution
+        return np.stack(np.meshgrid(xs, ys, indexing="xy"), axis=-1)
+
+    def contains(self, points: NDArray[np.float64], margin: float = 0.0) -> NDArray[np.bool_]:
+        """True for the world points (..., 2) inside the arena shrunk by ``margin``."""
+        p = np.asarray(points, dtype=float)
+        x0, y0 = self.origin
+        return (
+            (p[..., 0] >= x0 + margin)
+            & (p[..., 0] <= x0 + self.width - margin)
+            & (p[..., 1] >= y0 + margin)
+            & (p[..., 1] <= y0 + self.height - margin)
+        )

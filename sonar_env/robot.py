@@ -9,8 +9,8 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import NDArray
 
-from sonar_env.geometry import Pose, wrap_angle
-from sonar_env.mapping import WorldGrid
+from sonar_env.deprecation import deprecated_aliases
+from sonar_env.geometry import Pose, WorldGrid, wrap_angle
 from sonar_env.scene import Scene
 
 
@@ -160,7 +160,7 @@ def motion_cost(before: Pose, after: Pose, turn_weight: float = 0.1) -> float:
     return d + turn_weight * abs(wrap_angle(after.heading - before.heading))
 
 
-class ActionV1(IntEnum):
+class Command(IntEnum):
     """The discrete action set of SonarMapping-v1. Every action but STOP ends with an acquisition.
 
     The three orbit pairs pivot about points 0.45, 0.60 and 0.75 m ahead: the agent picks the
@@ -190,27 +190,31 @@ V1_ORBIT = math.radians(15.0)
 V1_PIVOTS = (0.45, 0.60, 0.75)
 
 _V1_MOVES: dict[int, tuple[float, float, float]] = {
-    ActionV1.FORWARD: (V1_STEP, 0.0, 0.0),
-    ActionV1.BACKWARD: (-V1_STEP, 0.0, 0.0),
-    ActionV1.LEFT: (0.0, V1_STEP, 0.0),
-    ActionV1.RIGHT: (0.0, -V1_STEP, 0.0),
-    ActionV1.TURN_LEFT: (0.0, 0.0, V1_TURN),
-    ActionV1.TURN_RIGHT: (0.0, 0.0, -V1_TURN),
+    Command.FORWARD: (V1_STEP, 0.0, 0.0),
+    Command.BACKWARD: (-V1_STEP, 0.0, 0.0),
+    Command.LEFT: (0.0, V1_STEP, 0.0),
+    Command.RIGHT: (0.0, -V1_STEP, 0.0),
+    Command.TURN_LEFT: (0.0, 0.0, V1_TURN),
+    Command.TURN_RIGHT: (0.0, 0.0, -V1_TURN),
 }
 
 
-def target_v1(pose: Pose, action: int) -> Pose:
+def target_pose(pose: Pose, action: int) -> Pose:
     """The pose a v1 discrete action commands from ``pose``.
 
     Raises:
-        ValueError: If ``action`` is not an :class:`ActionV1`.
+        ValueError: If ``action`` is not an :class:`Command`.
     """
     a = int(action)
-    if not 0 <= a < len(ActionV1):
-        raise ValueError(f"a v1 action is an integer in [0, {len(ActionV1) - 1}], got {action!r}")
-    if a <= ActionV1.ACQUIRE:
+    if not 0 <= a < len(Command):
+        raise ValueError(f"a v1 action is an integer in [0, {len(Command) - 1}], got {action!r}")
+    if a <= Command.ACQUIRE:
         return pose
     if a in _V1_MOVES:
         return pose.compose(*_V1_MOVES[a])
-    k = a - ActionV1.ORBIT_LEFT_NEAR
+    k = a - Command.ORBIT_LEFT_NEAR
     return orbit(pose, V1_ORBIT if k % 2 == 0 else -V1_ORBIT, V1_PIVOTS[k // 2])
+
+
+# The names of v1's first release, before versions became data (one version more).
+__getattr__ = deprecated_aliases(__name__, {"ActionV1": "Command", "target_v1": "target_pose"})

@@ -1,7 +1,7 @@
 """A recording as an acquisition backend: captured echoes served again, deterministically.
 
 ``ReplayBackend(run.h5)`` answers ``acquire(pose)`` from a file written by
-``sonar-env record`` (:mod:`sonar_env.recording`), in one of two ways:
+``sonar-env record`` (:mod:`sonar_env.backends.recording`), in one of two ways:
 
 * ``mode="sequential"`` (default): the records in the order they were taken. The pose
   asked for must be the one recorded (within the tolerances), so an env replaying the
@@ -23,9 +23,9 @@ from numpy.typing import NDArray
 
 from sonar_env.acoustics.simulator import noise_key
 from sonar_env.backends.base import Acquisition, AcquisitionBackend
+from sonar_env.backends.recording import Record, Recording, read_recording
 from sonar_env.errors import SonarEnvError
 from sonar_env.geometry import Pose, wrap_angle
-from sonar_env.recording import Record, Recording, read_recording
 from sonar_env.scene import Scene
 
 ReplayMode = Literal["sequential", "nearest"]
@@ -52,7 +52,7 @@ class ReplayBackend(AcquisitionBackend):
 
     Raises:
         FileNotFoundError: If there is no such file.
-        sonar_env.recording.RecordingError: If it is not a readable recording or holds no
+        sonar_env.backends.recording.RecordingError: If it is not a readable recording or holds no
             complete record.
     """
 
@@ -67,7 +67,7 @@ class ReplayBackend(AcquisitionBackend):
         tolerance_rad: float = math.radians(2.0),
         check_pose: bool = True,
     ) -> None:
-        from sonar_env.recording import RecordingError
+        from sonar_env.backends.recording import RecordingError
 
         if mode not in ("sequential", "nearest"):
             raise ValueError(f"mode must be 'sequential' or 'nearest', got {mode!r}")
@@ -170,34 +170,3 @@ def _pose_of(rec: Record) -> tuple[float, float, float]:
 def _fmt(p: Pose | NDArray[np.float64]) -> str:
     x, y, h = (p.x, p.y, p.heading) if isinstance(p, Pose) else (p[0], p[1], p[2])
     return f"(x={x:.3f} m, y={y:.3f} m, heading={math.degrees(h):.1f} deg)"
-
-
-def replay_env_kwargs(
-    path: str | os.PathLike[str],
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The env arguments and reset options that replay a ``sonar-env record`` session.
-
-    The recording's metadata says how its env was set up (start pose, calibration file);
-    the env built from these kwargs, reset with these options on the recorded episode seeds
-    and driven by the recorded policy, asks for exactly the recorded captures.
-
-    Returns:
-        ``(env_kwargs, reset_options)``: ``backend`` (a sequential :class:`ReplayBackend`),
-        ``reward="infogain"`` and the recorded sensing matrix and background if any;
-        ``{"pose": start}``.
-    """
-    backend = ReplayBackend(path)
-    meta = backend.recording.meta
-    kwargs: dict[str, Any] = {"backend": backend, "reward": "infogain"}
-    if meta.get("sensing_matrix"):
-        from recon import SensingMatrix
-        from sonar_env.calibration_run import load_background
-        from sonar_env.sensing import BASEBAND_DECIMATION
-
-        raw = SensingMatrix.load(meta["sensing_matrix"])
-        kwargs["sensing_matrix"] = (
-            raw.baseband(BASEBAND_DECIMATION) if raw.representation == "raw" else raw
-        )
-        kwargs["background"] = load_background(meta["sensing_matrix"])
-    start = meta.get("start_pose") or [0.0, 0.0, 0.0]
-    return kwargs, {"pose": Pose(*(float(v) for v in start))}

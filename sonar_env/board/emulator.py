@@ -220,7 +220,7 @@ class EmulatedBoard:
         if handler is None:
             return [self._error(frame, ErrorCode.UNKNOWN_TYPE, f"{kind.name} is not a request")]
         try:
-            return handler(self, frame)
+            return getattr(self, handler)(frame)
         except FrameError as exc:
             return [self._error(frame, ErrorCode.BAD_LENGTH, str(exc))]
 
@@ -364,14 +364,14 @@ class EmulatedBoard:
 
 
 _HANDLERS = {
-    MessageType.HELLO: EmulatedBoard._on_hello,
-    MessageType.CONFIGURE: EmulatedBoard._on_configure,
-    MessageType.ACQUIRE: EmulatedBoard._on_acquire,
-    MessageType.READ: EmulatedBoard._on_read,
-    MessageType.STATUS: EmulatedBoard._on_status,
-    MessageType.SET_POSE: EmulatedBoard._on_set_pose,
-    MessageType.SET_SCENE: EmulatedBoard._on_set_scene,
-    MessageType.GET_SCENE: EmulatedBoard._on_get_scene,
+    MessageType.HELLO: "_on_hello",
+    MessageType.CONFIGURE: "_on_configure",
+    MessageType.ACQUIRE: "_on_acquire",
+    MessageType.READ: "_on_read",
+    MessageType.STATUS: "_on_status",
+    MessageType.SET_POSE: "_on_set_pose",
+    MessageType.SET_SCENE: "_on_set_scene",
+    MessageType.GET_SCENE: "_on_get_scene",
 }
 
 
@@ -437,6 +437,10 @@ class BoardEmulator:
         self._thread = threading.Thread(target=self.serve, name="board-emulator", daemon=True)
         self._thread.start()
         return port
+
+    def request_stop(self) -> None:
+        """Ask :meth:`serve` to return (safe from a signal handler: it only sets a flag)."""
+        self._stop.set()
 
     def stop(self) -> None:
         """Stop serving and close the pty (the device path goes away)."""

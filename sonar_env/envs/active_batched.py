@@ -12,19 +12,20 @@ from numpy.typing import NDArray
 
 from sonar_env.acoustics import EchoSimulator
 from sonar_env.acoustics.simulator import NoiseSource, noise_key
+from sonar_env.deprecation import deprecated_aliases
 from sonar_env.envs.active_mapping import (
     EGO_CELLS,
     ActiveMappingEnv,
     EpisodeDraw,
-    RewardConfigV1,
+    RewardConfig,
     egocentric_batch,
     infogain_values,
 )
-from sonar_env.envs.batched import VectorStep, check_batch_arguments, reset_arguments
+from sonar_env.envs.vector import VectorStep, check_batch_arguments, reset_arguments
 from sonar_env.geometry import Pose
-from sonar_env.mapping import fuse_batch
-from sonar_env.matching import score_batch
-from sonar_env.robot import ActionV1, motion_cost
+from sonar_env.perception.mapping import fuse_batch
+from sonar_env.perception.matching import score_batch
+from sonar_env.robot import Command, motion_cost
 from sonar_env.scene import Scene
 
 
@@ -37,7 +38,7 @@ class _Capture(NamedTuple):
     noise: NoiseSource
 
 
-def make_batched_v1(
+def make_batched(
     num_envs: int, *, workers: int = 1, context: str | None = None, **kwargs: Any
 ) -> VectorEnv:
     """The registered ``vector_entry_point`` of v1: the batched env, in-process or sharded.
@@ -129,7 +130,7 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         # One nominal simulator for the batch, so that its captures are one acquire_batch
         # (a randomised episode still gets a simulator of its own).
         for env in self.envs[1:]:
-            env._nominal_simulator = env.backend.simulator = first._nominal_simulator  # type: ignore[attr-defined]
+            env.nominal_simulator = first.nominal_simulator
         limit = (
             first.max_steps
             if max_episode_steps is None
@@ -142,10 +143,10 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.world, self.roi = first.world, first.roi
-        self.rewards: RewardConfigV1 = first.rewards
+        self.rewards: RewardConfig = first.rewards
         self._infogain = first.reward_name == "infogain"
-        self._solve = first.sensor._solve
-        self._measure = first.sensor._measure
+        self._solve = first.sensor.solve
+        self._measure = first.sensor.measurement
         self._samples = first.sensor.samples
         self._roi_centers = self.roi.centers
         self._fusion = first.map.config
@@ -172,9 +173,9 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         a = np.asarray(actions)
         if a.shape != (num_envs,):
             raise ValueError(f"actions must have shape (num_envs,) = ({num_envs},), got {a.shape}")
-        if not np.all((a >= 0) & (a < len(ActionV1)) & (a == np.rint(a))):
+        if not np.all((a >= 0) & (a < len(Command)) & (a == np.rint(a))):
             raise ValueError(
-                f"actions must be integers in [0, {len(ActionV1) - 1}], got {actions!r}"
+                f"actions must be integers in [0, {len(Command) - 1}], got {actions!r}"
             )
         return a.astype(np.int64)
 
@@ -198,12 +199,12 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
             resolved[:, : old.shape[1]] = old
         self._resolved = resolved
         for i in range(n):
-            if not self.envs[i]._done:
+            if not self.envs[i].done:
                 self._load_truth(i)
 
     def _load_truth(self, i: int) -> None:
         env = self.envs[i]
-        k, w = len(env.scene), len(env._walls)
+        k, w = len(env.scene), len(env.walls)
         self._poles[i] = 0.0
         self._poles[i, :k] = env.scene.centers
         self._valid[i] = False
@@ -212,7 +213,7 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         self._shadowed[i, :k] = env.shadowed_at_start
         self._counts[i] = k
         self._walls[i] = 0.0
-        self._walls[i, :w] = env._walls
+        self._walls[i, :w] = env.walls
         self._wall_counts[i] = w
 
     # ------------------------------------------------------------------ Gymnasium API
@@ -238,7 +239,7 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
             return self._step_same(actions)
         n = self.num_envs
         resetting = self._autoreset.copy()
-        stop = (actions == ActionV1.STOP) & ~resetting
+        stop = (actions == Command.STOP) & ~resetting
         cost = np.zeros(n)
         blocked = np.zeros(n, dtype=bool)
         for i in range(n):
@@ -247,8 +248,8 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
                 self._begin(i, {})
             elif not stop[i]:
                 before = env.pose
-                env._move(int(actions[i]))
-                blocked[i] = env._blocked
+                env.move(int(actions[i]))
+                blocked[i] = env.blocked
                 cost[i] = motion_cost(before, env.pose)
         acquiring = np.flatnonzero(~stop)
         self._acquire_and_fuse(acquiring)
@@ -284,7 +285,7 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         observation and info), then the next episode starts and its first reading is fused.
         """
         n = self.num_envs
-        stop = actions == ActionV1.STOP
+        stop = actions == Command.STOP
         go = ~stop
         stops = np.flatnonzero(stop)
         reward = np.zeros(n)
@@ -299,15 +300,16 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         for i in np.flatnonzero(go).tolist():
             env = self.envs[i]
             before = env.pose
-            env._move(int(actions[i]))
-            blocked[i] = env._blocked
+            env.move(int(actions[i]))
+            blocked[i] = env.blocked
             cost[i] = motion_cost(before, env.pose)
         cut = np.flatnonzero(go & (self._elapsed + 1 >= self._limit)).tolist()
         captures = [self._capture(env) for env in self.envs]
         draws: list[EpisodeDraw] = []
         for i in cut:
             env = self.envs[i]
-            captures[i] = captures[i]._replace(noise=noise_key(env.np_random))
+            c = captures[i]
+            captures[i] = _Capture(c.simulator, c.scene, c.pose, noise_key(env.np_random))
             draw = env.draw_episode({})
             draws.append(draw)
             sim = captures[i].simulator if draw.simulator is None else draw.simulator
@@ -369,7 +371,7 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
             env.start_episode(options)
         else:
             env.begin_episode(options)
-        self._grow(len(env.scene), len(env._walls))
+        self._grow(len(env.scene), len(env.walls))
         self._load_truth(i)
         self.log_odds[i] = 0.0
         self.views[i] = 0
@@ -479,7 +481,7 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         occupancy = np.empty((n, 1, EGO_CELLS, EGO_CELLS), np.uint8)
         observed = np.empty((n, 1, EGO_CELLS, EGO_CELLS), np.uint8)
         poses = np.array([[e.pose.x, e.pose.y, e.pose.heading] for e in envs]).reshape(n, 3)
-        egocentric_batch(log_odds, views, poses, self.envs[0]._ego_grid, occupancy, observed)
+        egocentric_batch(log_odds, views, poses, self.envs[0].ego_grid, occupancy, observed)
         x0, y0 = self.world.origin
         w, h = self.world.width, self.world.height
         pose = np.stack(
@@ -512,9 +514,9 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
             [(e.true_pose.x, e.true_pose.y, e.true_pose.heading) for e in envs]
         ).reshape(n, 3)
         info: dict[str, Any] = {
-            "moves": np.array([e._moves for e in envs], dtype=np.int64),
-            "path_length": np.array([e._path for e in envs], dtype=np.float64),
-            "blocked": np.array([e._blocked for e in envs], dtype=bool),
+            "moves": np.array([e.moves for e in envs], dtype=np.int64),
+            "path_length": np.array([e.path_length for e in envs], dtype=np.float64),
+            "blocked": np.array([e.blocked for e in envs], dtype=bool),
             "pose": pose,
             "blobs": nblobs,
             "n_poles": counts,
@@ -529,3 +531,7 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
         for key in list(info):
             info[f"_{key}"] = mask.copy()
         return info
+
+
+# The names of v1's first release, before versions became data (one version more).
+__getattr__ = deprecated_aliases(__name__, {"make_batched_v1": "make_batched"})

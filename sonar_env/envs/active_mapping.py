@@ -16,21 +16,22 @@ from numpy.typing import NDArray
 from recon import SensingMatrix
 from sonar_env._jit import jit
 from sonar_env.acoustics import EchoSimulator, Medium, Rig, occlusion_simulator
-from sonar_env.alignment import PointAlignmentConfig, align_points
 from sonar_env.backends.base import AcquisitionBackend
 from sonar_env.backends.simulated import SimulatedBackend
+from sonar_env.deprecation import deprecated_aliases
 from sonar_env.geometry import Pose, wrap_angle
-from sonar_env.layouts import Layout, LayoutGenerator, Rect, rect_distance
-from sonar_env.mapping import FusionConfig, OccupancyMap, WorldGrid
-from sonar_env.matching import MatchScore, blobs, infogain_counts, match, wall_segments
-from sonar_env.robot import ActionV1, motion_cost, target_v1
+from sonar_env.perception.alignment import PointAlignmentConfig, align_points
+from sonar_env.perception.mapping import FusionConfig, OccupancyMap, WorldGrid
+from sonar_env.perception.matching import MatchScore, blobs, infogain_counts, match, wall_segments
+from sonar_env.perception.sensor import Reading, SonarSensor
+from sonar_env.robot import Command, motion_cost, target_pose
 from sonar_env.scenarios import check_scene
 from sonar_env.scene import Scene
-from sonar_env.sensing import default_sensing_matrix, simulated_background
-from sonar_env.sensor import Reading, SonarSensor
+from sonar_env.sensing.model import default_sensing_matrix, simulated_background
 from sonar_env.tasks import DEG, V1_ROI, TaskConfig, get_task
+from sonar_env.tasks.layouts import Layout, LayoutGenerator, Rect, rect_distance
 
-RewardNameV1 = Literal["shadow", "infogain"]
+RewardName = Literal["shadow", "infogain"]
 
 #: The egocentric map window: 64 x 64 cells of 2.5 cm, from 0.4 m behind the bar to 1.2 m
 #: ahead and 0.8 m to either side.
@@ -44,7 +45,7 @@ MIN_WALL_DISTANCE = 0.15
 
 
 @dataclass(frozen=True)
-class RewardConfigV1:
+class RewardConfig:
     """Weights of the v1 rewards.
 
     Both rewards are potential-based: the reward of a step is the change of a value of the
@@ -86,7 +87,7 @@ class RewardConfigV1:
         for name, value in vars(self).items():
             if not value >= 0:
                 raise ValueError(
-                    f"RewardConfigV1.{name} is a magnitude and must be >= 0, got {value}"
+                    f"RewardConfig.{name} is a magnitude and must be >= 0, got {value}"
                 )
 
 
@@ -123,7 +124,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
 
     ## Action Space
 
-    ``Discrete(14)`` (``sonar_env.robot.ActionV1``):
+    ``Discrete(14)`` (``sonar_env.robot.Command``):
 
     | Num | Action            | Effect                                                  |
     |-----|-------------------|---------------------------------------------------------|
@@ -158,7 +159,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
     | pose      | Box(-1, 1, (4,), float32)       | estimated x, y scaled to the world; cos, sin of heading  |
 
     The map is fused at the estimated pose: odometry, corrected by aligning each reading
-    with the map when the odometry is noisy (``sonar_env.alignment``).
+    with the map when the odometry is noisy (``sonar_env.perception.alignment``).
 
     ## Rewards
 
@@ -221,7 +222,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
     * ``backend``: an :class:`~sonar_env.backends.base.AcquisitionBackend` (a board, a
       recording); ``None``: the simulator. Without the simulator only ``reward="infogain"``.
     * ``sensing_matrix``: a :class:`recon.SensingMatrix` or a calibration file of the V1 ROI.
-    * ``world``: the map's grid (a :class:`~sonar_env.mapping.WorldGrid`); default: the
+    * ``world``: the map's grid (a :class:`~sonar_env.perception.mapping.WorldGrid`); default: the
       task's, and on a board or a recording the same size laid with the start pose (the
       backend's frame origin) 0.3 m in from its -x edge, half-way across.
     * ``fusion``, ``rewards``, ``rig``, ``medium``, ``alignment``: configuration dataclasses.
@@ -255,7 +256,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         task: str = "cluster",
         split: str = "train",
         config: TaskConfig | None = None,
-        reward: RewardNameV1 = "shadow",
+        reward: RewardName = "shadow",
         randomize: bool | None = None,
         pose_noise: tuple[float, float] | None = None,
         max_steps: int | None = None,
@@ -263,7 +264,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         sensing_matrix: SensingMatrix | str | Path | None = None,
         background: NDArray[np.float64] | None = None,
         fusion: FusionConfig | None = None,
-        rewards: RewardConfigV1 | None = None,
+        rewards: RewardConfig | None = None,
         rig: Rig | None = None,
         medium: Medium | None = None,
         alignment: PointAlignmentConfig | None = None,
@@ -290,7 +291,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         )
         self.render_mode = render_mode
         self.reward_name = reward
-        self.rewards = rewards or RewardConfigV1()
+        self.rewards = rewards or RewardConfig()
         self.backend = backend or SimulatedBackend(
             Scene(), rig=rig or Rig.paper(), medium=medium or Medium()
         )
@@ -339,7 +340,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         )
 
         self.action_space: spaces.Space[int] = cast(
-            spaces.Space[int], spaces.Discrete(len(ActionV1))
+            spaces.Space[int], spaces.Discrete(len(Command))
         )
         ego = spaces.Box(0, 255, shape=(1, EGO_CELLS, EGO_CELLS), dtype=np.uint8)
         self.observation_space = cast(
@@ -389,6 +390,79 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             value = replace(value, nondeterministic=True)
         self._spec = value
 
+    # ------------------------------------------------------------------ episode state
+    # Read-only views of the episode's bookkeeping, for the batched env, the renderer, the
+    # expert and the baselines: none of them reads the private attributes behind these.
+    @property
+    def steps(self) -> int:
+        """Steps taken in the episode (STOP included)."""
+        return self._steps
+
+    @property
+    def moves(self) -> int:
+        """Moves carried out in the episode (refused ones and acquisitions in place not)."""
+        return self._moves
+
+    @property
+    def path_length(self) -> float:
+        """Metres the bar's estimated pose travelled in the episode."""
+        return self._path
+
+    @property
+    def blocked(self) -> bool:
+        """Whether the last move was refused."""
+        return self._blocked
+
+    @property
+    def done(self) -> bool:
+        """Whether the episode ended (terminated or truncated): ``step`` needs a ``reset``."""
+        return self._done
+
+    @property
+    def last_reward(self) -> float:
+        """The last step's reward (0 after a reset)."""
+        return self._last_reward
+
+    @property
+    def walls(self) -> NDArray[np.float64]:
+        """The scene's walls and box faces as segments ``(x0, y0, x1, y1)``, shape (w, 4)."""
+        return self._walls
+
+    @property
+    def labeller(self) -> Any:
+        """The occlusion model that labels which poles are shadowed from a pose."""
+        return self._labeller
+
+    @property
+    def ego_grid(self) -> tuple[float, float, float, int, int]:
+        """The egocentric window's scalars, as :func:`egocentric` takes them."""
+        return self._ego_grid
+
+    @property
+    def nominal_simulator(self) -> EchoSimulator | None:
+        """The simulator of an episode without randomisation (None off the simulator)."""
+        return self._nominal_simulator
+
+    @nominal_simulator.setter
+    def nominal_simulator(self, simulator: EchoSimulator | None) -> None:
+        # The batched env shares one nominal simulator (and its caches) among its sub-envs.
+        self._nominal_simulator = simulator
+        if simulator is not None and self._simulated:
+            self.backend.simulator = simulator  # type: ignore[attr-defined]
+
+    def score(self) -> MatchScore:
+        """The map's blobs matched one to one with the scene's poles (cached until a fusion)."""
+        return self._score()
+
+    def move(self, action: int) -> None:
+        """Carry out ``action``'s motion (no acquisition): the step's first template method."""
+        self._move(action)
+
+    @staticmethod
+    def allowed(pose: Pose, scene: Scene, bounds: Rect, boxes: tuple[Rect, ...]) -> bool:
+        """Whether the bar may stand at ``pose``: on the floor, clear of poles, walls, boxes."""
+        return _allowed(pose, scene, bounds, boxes)
+
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -411,7 +485,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
                 "step() called after the episode ended (terminated or truncated): call reset() first"
             )
         a = self._check_action(action)
-        stop = a == ActionV1.STOP
+        stop = a == Command.STOP
         reward = 0.0
         if not stop:
             before = self.pose
@@ -437,7 +511,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
 
     def render(self) -> NDArray[np.uint8] | None:
         """Draw the world: the map, the poles (shadowed ones ringed), the bar and its view."""
-        from sonar_env.envs.rendering_v1 import ActiveMapRenderer
+        from sonar_env.envs.rendering import ActiveMapRenderer
 
         if self.render_mode is None:
             gym.logger.warn(
@@ -586,18 +660,18 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         return simulator, noise or (0.0, 0.0)
 
     def _check_action(self, action: Any) -> int:
-        if type(action) in (int, np.int64) and 0 <= action < len(ActionV1):
+        if type(action) in (int, np.int64) and 0 <= action < len(Command):
             return int(action)
         a = np.asarray(action)
-        if a.shape != () or a.dtype.kind not in "iu" or not 0 <= int(a) < len(ActionV1):
+        if a.shape != () or a.dtype.kind not in "iu" or not 0 <= int(a) < len(Command):
             raise ValueError(
-                f"action must be an integer in [0, {len(ActionV1) - 1}] (see sonar_env.robot.ActionV1), "
+                f"action must be an integer in [0, {len(Command) - 1}] (see sonar_env.robot.Command), "
                 f"got {action!r}"
             )
         return int(a)
 
     def _move(self, action: int) -> None:
-        target = target_v1(self.pose, action)
+        target = target_pose(self.pose, action)
         if target == self.pose:
             self._blocked = False
             return
@@ -616,17 +690,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             self.true_pose, self.pose = reached, target
             self._moves += 1
 
-    @staticmethod
-    def _allowed(pose: Pose, scene: Scene, bounds: Rect, boxes: tuple[Rect, ...]) -> bool:
-        x0, y0, x1, y1 = bounds
-        m = MIN_WALL_DISTANCE
-        if not (x0 + m <= pose.x <= x1 - m and y0 + m <= pose.y <= y1 - m):
-            return False
-        if any(rect_distance(b, pose.x, pose.y) < m for b in boxes):
-            return False
-        return all(
-            math.hypot(o.x - pose.x, o.y - pose.y) >= MIN_POLE_DISTANCE for o in scene.cylinders
-        )
+    _allowed = allowed
 
     def _acquire_and_fuse(self) -> None:
         reading = self.sensor.read(self.true_pose, self.np_random, believed=self.pose)
@@ -653,7 +717,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         return pose
 
     def align_with_map(self, pose: Pose, detections: NDArray[np.float64]) -> Pose:
-        """``pose`` aligned with the earlier detections (``sonar_env.alignment.align_points``).
+        """``pose`` aligned with the earlier detections (``sonar_env.perception.alignment.align_points``).
 
         The prior is the episode's alignment config, ``alignment.for_odometry`` of its
         odometry noise, widened for the moves since the pose was last corrected (a
@@ -763,7 +827,7 @@ def infogain_values(
     views: NDArray[np.int32],
     world: WorldGrid,
     occupied: float,
-    cfg: RewardConfigV1,
+    cfg: RewardConfig,
 ) -> NDArray[np.float64]:
     """The ground-truth-free potential of each map of a batch (B, n_cells).
 
@@ -857,3 +921,19 @@ def egocentric_batch(
             occupancy[b].reshape(-1),
             observed[b].reshape(-1),
         )
+
+
+# The names of v1's first release, before versions became data (one version more).
+__getattr__ = deprecated_aliases(
+    __name__, {"RewardConfigV1": "RewardConfig", "RewardNameV1": "RewardName"}
+)
+
+
+def _allowed(pose: Pose, scene: Scene, bounds: Rect, boxes: tuple[Rect, ...]) -> bool:
+    x0, y0, x1, y1 = bounds
+    m = MIN_WALL_DISTANCE
+    if not (x0 + m <= pose.x <= x1 - m and y0 + m <= pose.y <= y1 - m):
+        return False
+    if any(rect_distance(b, pose.x, pose.y) < m for b in boxes):
+        return False
+    return all(math.hypot(o.x - pose.x, o.y - pose.y) >= MIN_POLE_DISTANCE for o in scene.cylinders)

@@ -16,10 +16,10 @@ from sonar_env.envs.active_mapping import (
     egocentric,
 )
 from sonar_env.geometry import Pose
-from sonar_env.layouts import Layout, box_walls
-from sonar_env.mapping import OccupancyMap
-from sonar_env.robot import target_v1
+from sonar_env.perception.mapping import OccupancyMap
+from sonar_env.robot import target_pose
 from sonar_env.scene import Scene
+from sonar_env.tasks.layouts import Layout, box_walls
 
 #: Physics time step of the episode's model, seconds.
 TIMESTEP = 0.002
@@ -36,7 +36,7 @@ def layout_mjcf(
     hears only their faces that look at it), on a floor plane the size of ``floor``.
 
     Args:
-        layout: The episode's world (``sonar_env.layouts.Layout``).
+        layout: The episode's world (``sonar_env.tasks.layouts.Layout``).
         robot: The robot's ``DiffDriveConfig`` (default geometry when None).
         timestep: Physics time step, seconds.
         floor: The map's ``WorldGrid`` (None: the layout's bounds plus 1 m).
@@ -101,7 +101,7 @@ class MujocoMappingEnv(ActiveMappingEnv):
     the bar on a differential-drive robot simulated in MuJoCo: two hinge-driven wheels, a
     ball caster, the bar on a mast 10 cm ahead of the axle
     (:mod:`sonar_env.integrations.diff_drive`). An action's target pose
-    (``sonar_env.robot.target_v1``) is driven to by a controller on wheel odometry; the
+    (``sonar_env.robot.target``) is driven to by a controller on wheel odometry; the
     acquisition that ends every action is a :class:`~sonar_env.integrations.mujoco.MujocoSonar`
     capture on the board's clock, each shot from the pose the bar has when it fires.
 
@@ -222,7 +222,7 @@ class MujocoMappingEnv(ActiveMappingEnv):
         return site_pose(self.data, self.sonar.site_id)
 
     def _move(self, action: int) -> None:
-        target = target_v1(self.pose, action)
+        target = target_pose(self.pose, action)
         if target == self.pose:
             self._blocked = False
             return

@@ -20,30 +20,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from sonar_env.envs.batched import (
-    BatchedSonarMappingEnv,
-    VectorStep,
-    reset_arguments,
-)
-
-
-def make_batched(
-    num_envs: int, *, workers: int = 1, context: str | None = None, **kwargs: Any
-) -> VectorEnv:
-    """The registered ``vector_entry_point``: the batched env, in-process or sharded.
-
-    Args:
-        num_envs: Number of sub-envs.
-        workers: Processes to spread them over, this one included (1: the batched env in
-            this process).
-        context: The multiprocessing start method of the workers (None: the platform's).
-        **kwargs: Keywords of :class:`BatchedSonarMappingEnv`.
-    """
-    if int(workers) != workers or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
-    if workers == 1:
-        return BatchedSonarMappingEnv(num_envs, **kwargs)
-    return ShardedVectorEnv(num_envs, workers=int(workers), context=context, **kwargs)
+from sonar_env.envs.vector import VectorStep, reset_arguments
 
 
 def _worker(conn: Connection, num_envs: int, kwargs: dict[str, Any], batched: Any) -> None:
@@ -97,7 +74,7 @@ class ShardedVectorEnv(VectorEnv):
 
     Sub-env ``i`` is the batched env's sub-env ``i``: ``reset(seed=s)`` seeds it ``s + i``
     whichever shard holds it, so the episodes are those of one
-    :class:`~sonar_env.envs.batched.BatchedSonarMappingEnv` of ``num_envs``, observations,
+    :class:`~sonar_env.envs.v0.batched.BatchedSonarMappingEnv` of ``num_envs``, observations,
     rewards and infos concatenated in sub-env order: captures, supports, maps, rewards and
     infos bit for bit, the optional ``image`` to float32 rounding (the batched solve's
     BLAS products round by batch size; a support could differ only on a near tie, as
@@ -106,9 +83,9 @@ class ShardedVectorEnv(VectorEnv):
     SAME_STEP ``final_obs`` holds zeros in the rows ``_final_obs`` masks out (each shard
     sends its ended rows alone), as the batched v1 env writes it.
 
-    ``batched`` is the class of a shard: v0's
-    :class:`~sonar_env.envs.batched.BatchedSonarMappingEnv` by default, v1's
-    :class:`~sonar_env.envs.active_batched.BatchedActiveMappingEnv` for SonarMapping-v1.
+    ``batched`` is the class of a shard:
+    :class:`~sonar_env.envs.active_batched.BatchedActiveMappingEnv` for SonarMapping-v1 and
+    later (v0 passes its own batched env).
 
     Shard 0 uses this process's BLAS setting (:func:`sonar_env.blas.single_thread_blas`
     for one thread); the workers run BLAS on one thread each.
@@ -132,7 +109,7 @@ class ShardedVectorEnv(VectorEnv):
         *,
         workers: int = 2,
         context: str | None = None,
-        batched: Any = BatchedSonarMappingEnv,
+        batched: Any,
         **kwargs: Any,
     ) -> None:
         if int(num_envs) != num_envs or num_envs < 1:

@@ -1,7 +1,7 @@
 """The paper's experiment on the simulated rig: 59 configurations, six algorithms.
 
 ``sonar-env paper --json PATH --figures DIR [--seed N]`` calibrates H the paper's way
-(:func:`sonar_env.calibration.calibrate` with a :class:`SimulatedBackend`: one pole per
+(:func:`sonar_env.sensing.calibration.calibrate` with a :class:`SimulatedBackend`: one pole per
 cell, repeats averaged, the empty-scene background subtracted), then reconstructs the 25
 one-, 24 two- and 10 three-obstacle configurations of section 3.2 with PINV, TIKH and OMP on
 the real ("-R": raw echoes) and complex ("-C": analytic signal of every channel, full rate)
@@ -35,11 +35,15 @@ from sonar_env.acoustics.medium import Medium
 from sonar_env.acoustics.physics import PHYSICS_MODELS, PhysicsModel
 from sonar_env.acoustics.rig import Rig
 from sonar_env.backends.simulated import SimulatedBackend
-from sonar_env.calibration import calibrate, measure_background, model_sensing_matrix_for_points
 from sonar_env.experiments.configurations import THREE_OBSTACLE_PAIRS, Cell, paper_sets
 from sonar_env.experiments.paper_table import ALGORITHMS, PAPER_RESULTS, SETS
 from sonar_env.geometry import Pose
 from sonar_env.scene import Cylinder, Scene
+from sonar_env.sensing.calibration import (
+    calibrate,
+    measure_background,
+    model_sensing_matrix_for_points,
+)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 Two hinge-driven wheels (velocity actuators) and a frictionless ball caster; the bar sits on
 a mast ahead of the axle, its site ``sonar_bar`` at the rig's 20 cm. Poses given to and
 returned by :class:`DiffDrive` are the *bar's*, so a v1 action's target
-(``sonar_env.robot.target_v1``) can be driven to as it is.
+(``sonar_env.robot.target``) can be driven to as it is.
 
 The controller turns towards the target, drives there (backwards when the target is
 behind), then turns to the target heading; it closes the loop on wheel odometry, as a robot

@@ -26,8 +26,8 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from sonar_env.geometry import Pose
-from sonar_env.mapping import OccupancyMap
-from sonar_env.sensor import Reading
+from sonar_env.perception.mapping import OccupancyMap
+from sonar_env.perception.sensor import Reading
 
 try:
     from mcap.writer import Writer
@@ -186,7 +186,7 @@ class McapLog:
 
         Args:
             reading: A ``MujocoReading`` (its ``stamp`` and world ``points`` are used), or
-                any :class:`~sonar_env.sensor.Reading` with ``t`` and ``points`` given.
+                any :class:`~sonar_env.perception.sensor.Reading` with ``t`` and ``points`` given.
             t: The time stamp, seconds (default: the reading's ``stamp``).
             points: World-frame detections, shape (k, 2) (default: the reading's).
 

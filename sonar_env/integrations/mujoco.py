@@ -31,16 +31,15 @@ from gymnasium.error import DependencyNotInstalled
 from numpy.typing import NDArray
 
 from recon import RoiGrid, SensingMatrix
-from sonar_env import matching
 from sonar_env.acoustics import Medium, Rig
 from sonar_env.backends.base import Acquisition
 from sonar_env.backends.simulated import SimulatedBackend
-from sonar_env.envs.sonar_mapping import GEOMETRIES
 from sonar_env.geometry import Pose, wrap_angle
-from sonar_env.mapping import OccupancyMap, WorldGrid
+from sonar_env.perception import matching
+from sonar_env.perception.mapping import OccupancyMap, WorldGrid
+from sonar_env.perception.sensor import Reading, SonarSensor
 from sonar_env.scene import Cylinder, Scene, Wall
-from sonar_env.sensing import default_sensing_matrix, simulated_background
-from sonar_env.sensor import Reading, SonarSensor
+from sonar_env.sensing.model import ARENA_ROI, default_sensing_matrix, simulated_background
 
 try:
     import mujoco
@@ -63,7 +62,7 @@ MAP_RESOLUTION = 0.025
 #: board delivers 7.1 readings a second at 921,600 baud. The v1 field of view
 #: (``roi=V1_ROI``, 0.375 to 0.825 m) runs its gate to the end of the record, 600 samples:
 #: 4.4 readings a second. Depth of field costs rate on the wire.
-DEFAULT_ROI: RoiGrid = GEOMETRIES["arena"].roi
+DEFAULT_ROI: RoiGrid = ARENA_ROI
 
 
 @dataclass(frozen=True)
@@ -143,7 +142,7 @@ class SensorTiming:
 
 @dataclass(frozen=True)
 class MujocoReading(Reading):
-    """A :class:`~sonar_env.sensor.Reading` with its times and its world-frame points.
+    """A :class:`~sonar_env.perception.sensor.Reading` with its times and its world-frame points.
 
     ``pose`` (the pose the reading is fused at) is the mean of ``shot_poses``.
 

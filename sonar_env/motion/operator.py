@@ -52,13 +52,13 @@ class OperatorMotion(MotionBackend):
             f"{math.degrees(pose.heading):.1f} deg (dx={dx:+.3f} m, dy={dy:+.3f} m, "
             f"turn {turn:+.1f} deg)."
         )
-        self._pose = self._confirm(pose)
+        self._pose = self.confirm(pose)
         return self._pose
 
     def home(self) -> Pose:
         """Ask for the bar at the reference pose (x=0, y=0, heading 0)."""
         self.prompt("Put the bar at its reference pose (x=0, y=0, facing +x).")
-        self._pose = self._confirm(Pose())
+        self._pose = self.confirm(Pose())
         return self._pose
 
     def pose(self) -> Pose:
@@ -69,7 +69,8 @@ class OperatorMotion(MotionBackend):
         """Print one instruction line to the operator."""
         print(text, file=self.output, flush=True)
 
-    def _confirm(self, target: Pose) -> Pose:
+    def confirm(self, target: Pose) -> Pose:
+        """Wait for the operator's Enter (or measured pose) for ``target``; the pose."""
         for _ in range(3):
             print(
                 "  Press Enter when it is there (or type the measured 'x y heading_deg'): ",

@@ -1,0 +1,89 @@
+"""`agents.load_policy`: any baseline, shipped model or saved model, by name or path.
+
+Every object returned has stable-baselines3's
+``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``.
+The shipped files live in ``agents/policies/``: ``ppo_<task>.zip`` (PPO on the shadow
+reward), ``ppo_infogain_<task>.zip`` (PPO on the ground-truth-free reward, the board's
+policy), ``openloop.json`` (the best fixed plan per task) and a ``.run.json`` record beside
+each model.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from agents.baselines import BASELINES_V1, OpenLoopPolicy
+
+POLICY_DIR = Path(__file__).parent / "policies"
+OPENLOOP_PLANS = POLICY_DIR / "openloop.json"
+#: The v0 policy, what ``load_policy("ppo")`` gives without a task.
+V0_PPO = POLICY_DIR / "ppo_sonar.zip"
+#: Every name :func:`load_policy` knows (besides a path to a ``.zip``).
+POLICY_NAMES = (*BASELINES_V1, "openloop", "ppo", "ppo_infogain")
+
+
+def shipped_model(name: str, task: str | None) -> Path:
+    """The shipped model file of ``"ppo"`` or ``"ppo_infogain"`` for ``task``."""
+    if name == "ppo" and task is None:
+        return V0_PPO
+    return POLICY_DIR / f"{name}_{task or 'cluster'}.zip"
+
+
+def openloop_plan(task: str) -> list[int]:
+    """The shipped open-loop plan of ``task`` (searched on its train split).
+
+    Raises:
+        ValueError: If no plan is shipped for ``task``.
+    """
+    plans = json.loads(OPENLOOP_PLANS.read_text()) if OPENLOOP_PLANS.exists() else {}
+    if task not in plans:
+        raise ValueError(
+            f"no open-loop plan for task {task!r} in {OPENLOOP_PLANS} "
+            f"(has {sorted(plans)}): run `python -m agents.openloop --task {task}`"
+        )
+    return [int(a) for a in plans[task]["plan"]]
+
+
+def load_policy(name_or_path: str | Path, task: str | None = None, seed: int = 0) -> Any:
+    """A policy with SB3's ``predict``, by name or by the path of a saved SB3 model.
+
+    Args:
+        name_or_path: static, random, heuristic, nbv, openloop, ppo, ppo_infogain, or a
+            ``.zip`` saved by stable-baselines3.
+        task: The v1 task (cluster, multi, room): picks the shipped model and the open-loop
+            plan. ``"ppo"`` without a task is v0's shipped PPO.
+        seed: Seed of the random baseline.
+
+    Returns:
+        The policy (a baseline of :mod:`agents.baselines` or an SB3 model).
+
+    Raises:
+        ValueError: If the name is unknown or its file is missing, with what to do instead.
+    """
+    name = str(name_or_path)
+    if name in BASELINES_V1:
+        return BASELINES_V1[name](seed=seed)
+    if name == "openloop":
+        if task is None:
+            raise ValueError("load_policy('openloop') needs task= (cluster, multi or room)")
+        return OpenLoopPolicy(openloop_plan(task))
+    if name in ("ppo", "ppo_infogain"):
+        path = shipped_model(name, task)
+        if not path.exists():
+            raise ValueError(
+                f"no shipped {name} policy for task {task!r} ({path} is missing): train one "
+                f"with `sonar-env train --env v1 --task {task or 'cluster'}"
+                f"{' --reward infogain' if name == 'ppo_infogain' else ''} --out DIR`"
+            )
+    else:
+        path = Path(name)
+        if path.suffix != ".zip" or not path.exists():
+            raise ValueError(
+                f"policy {name!r} is neither one of {', '.join(POLICY_NAMES)} "
+                "nor an existing stable-baselines3 .zip"
+            )
+    from agents.sb3.models import load_model
+
+    return load_model(path)

@@ -1,0 +1,1 @@
+"""stable-baselines3 glue: the vector-env adapter, feature extractors and model loading."""

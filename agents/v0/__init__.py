@@ -1,0 +1,1 @@
+"""The frozen SonarMapping-v0 agents: baselines, evaluation, comparison and training."""

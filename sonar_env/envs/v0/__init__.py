@@ -1,0 +1,1 @@
+"""SonarMapping-v0, frozen: its env, batched form and renderer, kept for published numbers."""

@@ -1,0 +1,400 @@
+"""A calibration that never loses a column: the paper's procedure, resumable after a kill.
+
+Paper section 3.2: the empty scene first (the background: crosstalk and feedthrough), then
+one pole in each ROI cell in turn, ``repeats`` captures each; a column of H is the mean
+capture minus the background. Here every column is on disk before the next one starts:
+
+* the output file is created (atomically) with every dataset allocated up front, so a
+  column is written into space that already exists and no HDF5 metadata changes while
+  columns are added;
+* a column's sum, temperature and times are written and flushed, and only then its
+  ``column_done`` flag (flushed again): a SIGKILL at any moment leaves either a finished
+  column or one that ``--resume`` measures again;
+* sums of integer ADC counts are exact in float64, so a resumed run's H equals an
+  uninterrupted run's bit for bit on a noise-free emulator;
+* when the last column is in, the SensingMatrix file (provenance "measured", the mean
+  temperature the board reported) is written beside it and renamed over it, keeping the
+  per-column record in its ``calibration`` group.
+
+Layout while in progress (``format`` attribute ``sonar-env/calibration``)::
+
+    /calibration  attrs: settings (JSON: grid, repeats, pose, rig, n_tx, n_rx, n_samples,
+                         sample_rate, carrier_hz, started)
+        background_sum (m,) f8, background_done (1,) u1, background_temperature_c (1,) f8
+        column_sums (n, m) f8, column_done (n,) u1, column_temperature_c (n,) f8,
+        column_time (n, 2) f8 (monotonic, wall)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from recon import RoiGrid, SensingMatrix
+from sonar_env.backends.base import AcquisitionBackend
+from sonar_env.backends.recording import import_h5py
+from sonar_env.errors import SonarEnvError
+from sonar_env.geometry import Pose
+from sonar_env.progress import progress_bar
+
+#: ``format`` attribute of a calibration file still in progress.
+CALIBRATION_FORMAT = "sonar-env/calibration"
+_GROUP = "calibration"
+
+#: ``place(cell, xy_bar)``: put the pole in that cell (bar frame); ``(None, None)``: clear.
+PlacePole = Callable[[int | None, tuple[float, float] | None], None]
+
+
+class CalibrationError(SonarEnvError):
+    """A calibration cannot start or go on (a file from other settings, no temperature)."""
+
+
+@dataclass(frozen=True)
+class CalibrationSettings:
+    """What a calibration measures; a resumed run must match the one it continues.
+
+    Attributes:
+        grid: The ROI grid (bar frame).
+        repeats: Captures averaged per column and for the background.
+        pose: The bar's pose while the pole is placed in the cells.
+        n_tx: Transmitters.
+        n_rx: Receivers.
+        n_samples: Samples per channel.
+        sample_rate: Samples per second.
+        carrier_hz: The burst's frequency.
+        rig: The rig the board described (HELLO), kept with H.
+    """
+
+    grid: RoiGrid
+    repeats: int
+    pose: Pose
+    n_tx: int
+    n_rx: int
+    n_samples: int
+    sample_rate: float
+    carrier_hz: float = 50e3
+    rig: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if int(self.repeats) != self.repeats or self.repeats < 1:
+            raise ValueError(f"--repeats must be a positive integer, got {self.repeats}")
+
+    @property
+    def rows(self) -> int:
+        """Rows of H, n_tx * n_rx * n_samples."""
+        return self.n_tx * self.n_rx * self.n_samples
+
+    def key(self) -> dict[str, Any]:
+        """The fields a resumed run must share with the file."""
+        return {
+            "grid": self.grid.to_dict(),
+            "repeats": int(self.repeats),
+            "pose": [self.pose.x, self.pose.y, self.pose.heading],
+            "n_tx": self.n_tx,
+            "n_rx": self.n_rx,
+            "n_samples": self.n_samples,
+            "sample_rate": float(self.sample_rate),
+        }
+
+
+def _fsync(path: Path) -> None:
+    with open(path, "rb+") as fh:
+        os.fsync(fh.fileno())
+
+
+def create_progress_file(path: Path, settings: CalibrationSettings) -> None:
+    """Create the in-progress file with every dataset allocated, atomically."""
+    h5py = import_h5py()
+    n, m = settings.grid.n_cells, settings.rows
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = CALIBRATION_FORMAT
+            g = f.create_group(_GROUP)
+            g.attrs["settings"] = json.dumps(
+                {
+                    **settings.key(),
+                    "carrier_hz": settings.carrier_hz,
+                    "rig": settings.rig,
+                    "started_wall_s": time.time(),
+                }
+            )
+            # Written with data: contiguous and allocated now, never resized later.
+            g.create_dataset("background_sum", data=np.zeros(m))
+            g.create_dataset("background_done", data=np.zeros(1, np.uint8))
+            g.create_dataset("background_temperature_c", data=np.full(1, np.nan))
+            g.create_dataset("column_sums", data=np.zeros((n, m)))
+            g.create_dataset("column_done", data=np.zeros(n, np.uint8))
+            g.create_dataset("column_temperature_c", data=np.full(n, np.nan))
+            g.create_dataset("column_time", data=np.full((n, 2), np.nan))
+        _fsync(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _check_resumable(path: Path, f: Any, settings: CalibrationSettings) -> None:
+    if f.attrs.get("format") != CALIBRATION_FORMAT or _GROUP not in f:
+        raise CalibrationError(
+            f"{path} is not a calibration in progress; choose another --out, or drop --resume "
+            "after moving it away"
+        )
+    try:
+        stored = json.loads(f[_GROUP].attrs["settings"])
+    except (KeyError, ValueError) as exc:
+        raise CalibrationError(f"{path}: its calibration settings are unreadable ({exc})") from exc
+    want = settings.key()
+    diff = [k for k in want if stored.get(k) != json.loads(json.dumps(want[k]))]
+    if diff:
+        raise CalibrationError(
+            f"{path} was started with other settings ({', '.join(diff)}: "
+            + "; ".join(f"{k}={stored.get(k)} not {want[k]}" for k in diff)
+            + "): resume with the same --roi, --repeats and board, or start a new --out"
+        )
+
+
+@dataclass
+class CalibrationResult:
+    """What :func:`run_calibration` did.
+
+    Attributes:
+        sensing_matrix: The measured H.
+        measured: Columns (and background) measured in this run.
+        resumed: Columns found already done in the file.
+        temperature_c: The temperature H is tagged with (mean over the columns).
+    """
+
+    sensing_matrix: SensingMatrix
+    measured: int
+    resumed: int
+    temperature_c: float
+
+
+def run_calibration(
+    backend: AcquisitionBackend,
+    out: str | os.PathLike[str],
+    settings: CalibrationSettings,
+    place: PlacePole,
+    *,
+    resume: bool = False,
+    temperature_c: float | None = None,
+    rng: np.random.Generator | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> CalibrationResult:
+    """Measure H into ``out``, column by column, resumable (see the module docstring).
+
+    Args:
+        backend: Where captures come from (the board; the simulator in tests).
+        out: The HDF5 file (``*.h5``): in progress, then the SensingMatrix.
+        settings: ROI, repeats, pose and the capture's shape.
+        place: Puts the pole in a cell (prompt, emulator command or stage move).
+        resume: Continue the calibration already in ``out``.
+        temperature_c: Tag H with this temperature when the board reports none.
+        rng: Noise source for a simulated backend.
+        progress: Show a progress bar (on a terminal).
+        log: Where one-line status messages go (default: nowhere).
+
+    Returns:
+        The result, with the SensingMatrix that ``out`` now holds.
+
+    Raises:
+        FileExistsError: If ``out`` exists and ``resume`` is False.
+        CalibrationError: If ``out`` is from other settings, or no temperature is known.
+    """
+    h5py = import_h5py()
+    say = log or (lambda _text: None)
+    path = Path(out)
+    if path.exists() and not resume:
+        raise FileExistsError(
+            f"{path} exists: pass --resume to continue that calibration, or choose another "
+            "--out (a measured calibration is never overwritten)"
+        )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if resume and path.exists():
+        try:
+            done_sm = SensingMatrix.load(path)
+        except ValueError:
+            done_sm = None
+        if done_sm is not None:
+            say(f"{path} is already a finished calibration; nothing to do")
+            return CalibrationResult(done_sm, 0, settings.grid.n_cells, done_sm.temperature_c)
+    else:
+        create_progress_file(path, settings)
+    n, repeats = settings.grid.n_cells, settings.repeats
+    shape = (settings.n_tx, settings.n_rx, settings.n_samples)
+    measured = 0
+    with h5py.File(path, "r+") as f:
+        _check_resumable(path, f, settings)
+        g = f[_GROUP]
+        done = np.asarray(g["column_done"][()], dtype=bool)
+        resumed = int(done.sum())
+        if resume:
+            say(f"resuming {path}: {resumed} of {n} columns already measured")
+        if not g["background_done"][0]:
+            say("background: the empty scene (remove every pole)")
+            place(None, None)
+            total, temps, times = _captures(backend, settings.pose, repeats, rng, shape)
+            g["background_sum"][:] = total
+            g["background_temperature_c"][0] = _mean_or_nan(temps)
+            f.flush()
+            g["background_done"][0] = 1
+            f.flush()
+            measured += 1
+        bar = progress_bar(total=n, desc="calibrating", enabled=progress)
+        bar.update(resumed)
+        try:
+            for i in np.flatnonzero(~done).tolist():
+                x, y = settings.grid.centers[i]
+                place(i, (float(x), float(y)))
+                total, temps, times = _captures(backend, settings.pose, repeats, rng, shape)
+                g["column_sums"][i] = total
+                g["column_temperature_c"][i] = _mean_or_nan(temps)
+                g["column_time"][i] = times
+                f.flush()
+                g["column_done"][i] = 1  # after the column itself is on disk
+                f.flush()
+                measured += 1
+                bar.update(1)
+                t = _mean_or_nan(temps)
+                bar.set_postfix_str(f"cell {i} T={t:.2f} C" if math.isfinite(t) else f"cell {i}")
+        finally:
+            bar.close()
+        place(None, None)
+        sums = g["column_sums"][()]
+        background = g["background_sum"][()]
+        col_temps = g["column_temperature_c"][()]
+        bg_temp = float(g["background_temperature_c"][0])
+        settings_text = str(g.attrs["settings"])
+        col_times = g["column_time"][()]
+    temps_all = np.append(col_temps, bg_temp)
+    if np.isfinite(temps_all).any():
+        temperature = float(np.nanmean(temps_all))
+    elif temperature_c is not None:
+        temperature = float(temperature_c)
+    else:
+        raise CalibrationError(
+            "the board reported no temperature with any capture: pass --temperature C "
+            f"(the room's, measured) to tag H; the columns are kept in {path}, rerun with "
+            "--resume --temperature C"
+        )
+    # Exact integer sums divided once: the same bits whichever runs measured the columns.
+    H = (sums / repeats - background / repeats).T
+    sm = SensingMatrix(
+        H=np.ascontiguousarray(H),
+        grid=settings.grid,
+        n_tx=settings.n_tx,
+        n_rx=settings.n_rx,
+        n_samples=settings.n_samples,
+        sample_rate=settings.sample_rate,
+        temperature_c=temperature,
+        provenance="measured",
+        carrier_hz=settings.carrier_hz,
+        representation="raw",
+        decimation=1,
+    )
+    _finish(path, sm, background / repeats, col_temps, col_times, bg_temp, settings_text)
+    return CalibrationResult(sm, measured, resumed, temperature)
+
+
+def _finish(
+    path: Path,
+    sm: SensingMatrix,
+    background: NDArray[np.float64],
+    col_temps: NDArray[np.float64],
+    col_times: NDArray[np.float64],
+    bg_temp: float,
+    settings_text: str,
+) -> None:
+    """Write the SensingMatrix with the calibration record beside it, then rename it over."""
+    h5py = import_h5py()
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".h5", dir=path.parent)
+    os.close(fd)
+    try:
+        sm.save(tmp, overwrite=True)
+        with h5py.File(tmp, "r+") as f:
+            g = f.create_group(_GROUP)
+            g.attrs["settings"] = settings_text
+            g.create_dataset("background", data=background.reshape(sm.n_tx, sm.n_rx, -1))
+            g.create_dataset("background_temperature_c", data=np.array([bg_temp]))
+            g.create_dataset("column_temperature_c", data=col_temps)
+            g.create_dataset("column_time", data=col_times)
+        _fsync(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_background(path: str | os.PathLike[str]) -> NDArray[np.float64] | None:
+    """The empty-scene capture kept with a calibration file, or None if it has none."""
+    p = Path(path)
+    if p.suffix.lower() not in (".h5", ".hdf5"):
+        return None
+    h5py = import_h5py()
+    with h5py.File(p, "r") as f:
+        g = f.get(_GROUP)
+        if g is None or "background" not in g:
+            return None
+        return np.asarray(g["background"][()], dtype=float)
+
+
+def _captures(
+    backend: AcquisitionBackend,
+    pose: Pose,
+    repeats: int,
+    rng: np.random.Generator | None,
+    shape: tuple[int, int, int],
+) -> tuple[NDArray[np.float64], list[float], NDArray[np.float64]]:
+    """Sum of ``repeats`` captures (exact: integer counts), their temperatures, the times."""
+    total = np.zeros(int(np.prod(shape)))
+    temps: list[float] = []
+    t0, w0 = time.monotonic(), time.time()
+    for _ in range(repeats):
+        acq = backend.acquire(pose, rng)
+        echoes = np.asarray(acq.echoes, dtype=float)
+        if echoes.shape != shape:
+            raise CalibrationError(
+                f"the board sent a capture of shape {echoes.shape}, the calibration expects "
+                f"{shape}; restart without --resume or check the board's configuration"
+            )
+        total += echoes.reshape(-1)
+        if acq.temperature_c is not None and math.isfinite(acq.temperature_c):
+            temps.append(float(acq.temperature_c))
+    return total, temps, np.array([t0, w0])
+
+
+def _mean_or_nan(values: list[float]) -> float:
+    return float(np.mean(values)) if values else float("nan")
+
+
+def emission_time_s(rig: Any = None) -> float:
+    """The time origin to re-time an H about: the energy centroid of the two-way pulse.
+
+    ``SensingMatrix.retimed`` scales the time axis about one instant; an echo is a pulse
+    hundreds of microseconds long whose delay is counted from its start, so scaling about
+    the pulse's centre keeps each echo's centre where the new air puts it (about 0.2 ms
+    for the paper's 16-cycle burst and Q = 3 transducers).
+
+    Args:
+        rig: A :class:`sonar_env.acoustics.Rig` (the paper's by default).
+    """
+    from sonar_env.acoustics.pulse import two_way_pulse
+    from sonar_env.acoustics.rig import Rig
+
+    r = rig if rig is not None else Rig.paper()
+    dt = 1.0 / (8.0 * r.sample_rate)
+    energy = two_way_pulse(r, dt) ** 2
+    return float(np.sum(np.arange(energy.size) * dt * energy) / np.sum(energy))

@@ -1,0 +1,394 @@
+"""BoardBackend over real pyserial on a real pty, against the emulator (in a thread).
+
+Covers the issue's reliability figures at CI size: identical noise-free captures, bit
+identity with the simulator, recovery through a faulty line, a typed timeout on a silent
+board within +-50 ms, a typed error on an unplug mid-frame, reconnect after a replug, the
+emulator-only commands, CONFIGURE and the sensing-matrix check, and the v0 env on a board.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from recon import RoiGrid, SensingMatrix
+from sonar_env import Medium, Pose, Rig, Scene, SimulatedBackend
+from sonar_env.board import (
+    BoardBackend,
+    BoardCommandError,
+    BoardDisconnected,
+    BoardError,
+    BoardProtocolError,
+    BoardRigMismatch,
+    BoardTimeout,
+    BoardUnsupported,
+)
+from sonar_env.board.emulator import DEFAULT_SCENE, BoardEmulator, EmulatedBoard
+from sonar_env.board.faults import FaultSpec
+
+BOARD_ID = 0x5EED_0000_0000_0001
+
+
+def start(faults: FaultSpec | None = None, seed: int | None = 0, **board: object) -> BoardEmulator:
+    emu = BoardEmulator(
+        EmulatedBoard(board_id=BOARD_ID, seed=seed, **board),  # type: ignore[arg-type]
+        faults=faults,
+        fault_seed=seed,
+    )
+    emu.start()
+    return emu
+
+
+def test_hello_and_noise_free_captures(emulator: BoardEmulator) -> None:
+    with BoardBackend(emulator.port, timeout=2.0) as bb:
+        assert bb.is_emulator and bb.board_id == f"{BOARD_ID:016x}"
+        assert (bb.n_tx, bb.n_rx, bb.n_samples, bb.sample_rate) == (4, 4, 1024, 200e3)
+        assert bb.hello.positions == Rig.paper().positions
+        a = bb.acquire(Pose())
+        b = bb.acquire(Pose())
+        assert a.echoes.shape == (4, 4, 1024) and a.echoes.dtype == np.float64
+        assert np.abs(a.echoes).max() > 0 and np.array_equal(a.echoes, b.echoes)
+        assert a.temperature_c == 20.0 and a.sample_rate == 200e3
+        assert a.meta["capture_id"] + 1 == b.meta["capture_id"]
+        assert a.meta["board_id"] == bb.board_id and a.meta["retries"] == 0
+        expected = SimulatedBackend(DEFAULT_SCENE, Rig.paper()).acquire(Pose()).echoes
+        assert np.array_equal(a.echoes, expected)
+        one = bb.capture(tx=2)
+        assert np.array_equal(one.echoes[0], a.echoes[2])
+        assert bb.status().captures == 3
+
+
+def test_same_seed_bit_identical_to_the_simulator() -> None:
+    emu = start(seed=11)
+    try:
+        with BoardBackend(emu.port) as bb:
+            sim = SimulatedBackend(DEFAULT_SCENE, Rig.paper())
+            own = np.random.default_rng(11)  # the emulator's --seed stream
+            for pose in (Pose(), Pose(0.02, -0.01, 0.1), Pose(0.02, -0.01, 0.1)):
+                assert np.array_equal(bb.acquire(pose).echoes, sim.acquire(pose, own).echoes)
+            # A generator handed to acquire() drives the emulator's noise as it would the
+            # simulator's, and advances the same.
+            r1, r2 = np.random.default_rng(5), np.random.default_rng(5)
+            got = bb.acquire(Pose(0.01, 0.0, 0.0), r1).echoes
+            assert np.array_equal(got, sim.acquire(Pose(0.01, 0.0, 0.0), r2).echoes)
+            assert r1.integers(1 << 62) == r2.integers(1 << 62)
+    finally:
+        emu.stop()
+
+
+def test_faulty_line_returns_only_clean_captures(emulator: BoardEmulator) -> None:
+    with BoardBackend(emulator.port) as bb:
+        clean = bb.acquire(Pose()).echoes
+    emu = start(FaultSpec(corrupt=3e-5, drop=3e-5, insert=1e-5), seed=2, noise_free=True)
+    try:
+        got, errors = 0, 0
+        with BoardBackend(emu.port, timeout=1.0) as bb:
+            for _ in range(25):
+                try:
+                    assert np.array_equal(bb.acquire(Pose()).echoes, clean)
+                    got += 1
+                except BoardError:
+                    errors += 1
+            assert got >= 24, f"{got}/25 returned, {errors} errors"
+            assert bb.stats.retries > 0 and bb.stats.chunks_reread > 0
+            assert bb._decoder.rejected > 0
+    finally:
+        emu.stop()
+
+
+def test_silent_board_times_out_on_time() -> None:
+    emu = start(FaultSpec(silence_after=2), noise_free=True)  # READY and HELLO, then nothing
+    try:
+        with BoardBackend(emu.port, timeout=0.4, retries=0) as bb:
+            t0 = time.monotonic()
+            with pytest.raises(BoardTimeout, match="no ACQUIRE reply") as info:
+                bb.capture()  # no pose: nothing but the ACQUIRE goes out
+            assert abs(time.monotonic() - t0 - 0.4) < 0.05
+            assert "baud rate" in str(info.value)
+    finally:
+        emu.stop()
+
+
+def test_loop_url_is_a_silent_board() -> None:
+    # loop:// echoes the host's own requests back; they are not board frames.
+    t0 = time.monotonic()
+    with pytest.raises(BoardTimeout, match="no HELLO reply"):
+        BoardBackend("loop://", timeout=0.2, retries=1)
+    assert abs(time.monotonic() - t0 - 0.4) < 0.1
+
+
+def test_unplug_mid_frame_raises_disconnected_quickly() -> None:
+    emu = start(FaultSpec(disconnect_after=6), noise_free=True)  # READY, HELLO, 4 chunks
+    try:
+        bb = BoardBackend(emu.port, timeout=1.0, retries=0, reconnect_timeout=0.3)
+        t0 = time.monotonic()
+        with pytest.raises(BoardDisconnected, match="went away"):
+            bb.acquire(Pose())
+        assert time.monotonic() - t0 < 2.0
+        bb.close()
+        with pytest.raises(BoardDisconnected, match="closed"):
+            bb.acquire(Pose())
+    finally:
+        emu.stop()
+
+
+def test_reconnect_after_a_replug(tmp_path: Path) -> None:
+    link = tmp_path / "ttyBOARD"  # what /dev/serial/by-id/ gives a real board
+    first = start(noise_free=True)
+    os.symlink(first.port, link)
+    second = None
+    try:
+        with BoardBackend(str(link), timeout=1.0, reconnect_timeout=3.0) as bb:
+            bb.configure(n_samples=512)
+            before = bb.acquire(Pose()).echoes
+            first.unplug()
+            second = start(noise_free=True)
+            link.unlink()
+            os.symlink(second.port, link)
+            after = bb.acquire(Pose())
+            assert bb.stats.reconnects == 1
+            # The replugged board was reset; the driver put its configuration back.
+            assert after.echoes.shape == (4, 4, 512) and np.array_equal(after.echoes, before)
+            assert after.meta["capture_id"] == 1
+    finally:
+        first.stop()
+        if second is not None:
+            second.stop()
+
+
+def test_reconnect_to_another_board_is_refused(tmp_path: Path) -> None:
+    link = tmp_path / "ttyBOARD"
+    first = start(noise_free=True)
+    os.symlink(first.port, link)
+    other = BoardEmulator(EmulatedBoard(board_id=7, noise_free=True))
+    try:
+        bb = BoardBackend(str(link), timeout=1.0, reconnect_timeout=3.0)
+        first.unplug()
+        other.start()
+        link.unlink()
+        os.symlink(other.port, link)
+        with pytest.raises(BoardProtocolError, match="different board"):
+            bb.acquire(Pose())
+        bb.close()
+    finally:
+        first.stop()
+        other.stop()
+
+
+def test_port_is_exclusive(emulator: BoardEmulator) -> None:
+    with BoardBackend(emulator.port):
+        with pytest.raises(BoardDisconnected, match="another program holds the port"):
+            BoardBackend(emulator.port)
+
+
+def test_missing_port_says_what_to_check() -> None:
+    with pytest.raises(BoardDisconnected, match="port name"):
+        BoardBackend("/dev/ttyNO_SUCH_BOARD")
+    with pytest.raises(ValueError, match="timeout"):
+        BoardBackend("loop://", timeout=0)
+
+
+def test_emulator_only_commands(emulator: BoardEmulator) -> None:
+    with BoardBackend(emulator.port) as bb:
+        assert bb.get_scene() == DEFAULT_SCENE
+        scene = Scene([(0.5, 0.05)])
+        bb.set_scene(scene)
+        assert bb.get_scene() == scene and emulator.board.scene == scene
+        bb.acquire(Pose(0.1, 0.0, 0.2))
+        assert emulator.board.pose == Pose(0.1, 0.0, 0.2)  # acquire() moved the bar
+        empty = bb.set_scene(Scene()) or bb.acquire(Pose(0.1, 0.0, 0.2)).echoes
+        sim = SimulatedBackend(Scene(), Rig.paper()).acquire(Pose(0.1, 0.0, 0.2)).echoes
+        assert np.array_equal(empty, sim)  # an empty scene is the background capture
+
+
+def test_real_firmware_refuses_emulator_commands() -> None:
+    emu = start(noise_free=True, firmware_mode=True)
+    try:
+        with BoardBackend(emu.port) as bb:
+            assert not bb.is_emulator and bb.get_scene() is None
+            with pytest.raises(BoardUnsupported, match="SET_POSE"):
+                bb.set_pose(Pose(0.1, 0.0, 0.0))
+            with pytest.raises(BoardUnsupported):
+                bb.set_scene(Scene())
+            bb.acquire(Pose(0.3, 0.0, 0.0), np.random.default_rng(0))  # pose: bookkeeping only
+            assert emu.board.pose == Pose()
+    finally:
+        emu.stop()
+
+
+def _matrix(n_samples: int = 1024, sample_rate: float = 200e3, n_tx: int = 4) -> SensingMatrix:
+    H = np.ones((n_tx * 4 * n_samples, 1))
+    return SensingMatrix(H, RoiGrid(1, 1), n_tx=n_tx, n_samples=n_samples, sample_rate=sample_rate)
+
+
+def test_configure_and_the_sensing_matrix_check(emulator: BoardEmulator) -> None:
+    with BoardBackend(emulator.port) as bb:
+        bb.check_sensing_matrix(_matrix())
+        with pytest.raises(BoardRigMismatch, match="samples: board 1024, matrix 512"):
+            bb.check_sensing_matrix(_matrix(512))
+        with pytest.raises(BoardRigMismatch, match="sample rate"):
+            bb.check_sensing_matrix(_matrix(sample_rate=250e3))
+        with pytest.raises(BoardRigMismatch, match="channels"):
+            bb.check_sensing_matrix(_matrix(n_tx=2))
+        applied = bb.configure(n_samples=512, tx_order=(3, 2, 1, 0))
+        assert applied.n_samples == 512 and applied.tx_order == (3, 2, 1, 0)
+        bb.check_sensing_matrix(_matrix(512))
+        assert bb.acquire(Pose()).echoes.shape == (4, 4, 512)
+        with pytest.raises(BoardCommandError, match=r"BAD_VALUE.*n_samples"):
+            bb.configure(n_samples=5000)
+        with pytest.raises(BoardCommandError, match=r"BAD_VALUE.*permutation"):
+            bb.configure(tx_order=(0, 0, 1, 2))
+
+
+def test_v0_env_on_the_emulator_matches_the_simulator() -> None:
+    from sonar_env import SonarMappingEnv
+    from sonar_env.acoustics.physics import PhysicsModel
+    from sonar_env.sensing.model import simulated_background
+
+    rig = Rig.paper()
+    scene = Scene([(0.72, 0.5), (0.80, 0.5), (0.70, 0.58)])
+    start_pose = Pose(0.1, 0.5, 0.0)
+    # v0 simulates with the legacy physics; the emulator is told to do the same.
+    emu = start(seed=None, scene=scene, rig=rig, physics=PhysicsModel.legacy())
+    try:
+        with BoardBackend(emu.port) as bb:
+            board_env = SonarMappingEnv(
+                backend=bb, reward="infogain", background=simulated_background(rig, Medium())
+            )
+            sim_env = SonarMappingEnv(reward="infogain")
+            opts = {"scene": scene, "pose": start_pose}
+            obs_b, _ = board_env.reset(seed=3, options=opts)
+            obs_s, _ = sim_env.reset(seed=3, options=opts)
+            for action in (None, 1, 4, 2):
+                if action is not None:
+                    obs_b, rb, *_ = board_env.step(action)
+                    obs_s, rs, *_ = sim_env.step(action)
+                    assert rb == rs
+                for key in obs_s:
+                    assert np.array_equal(obs_b[key], obs_s[key]), key
+            assert emu.board.pose == sim_env.true_pose
+    finally:
+        emu.stop()
+
+
+@pytest.mark.slow
+def test_cli_emulate_info_acquire(tmp_path: Path) -> None:
+    exe = [sys.executable, "-m", "sonar_env.cli"]
+    proc = subprocess.Popen(
+        [*exe, "board", "emulate", "--noise-free", "--seed", "1"], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        port = proc.stdout.readline().strip()
+        assert port.startswith("/dev/")
+        info = subprocess.run(
+            [*exe, "board", "info", "--port", port], capture_output=True, text=True
+        )
+        assert info.returncode == 0 and "1024 samples" in info.stdout
+        out = tmp_path / "cap.npz"
+        run = subprocess.run(
+            [*exe, "board", "acquire", "--port", port, "--out", str(out)], capture_output=True
+        )
+        assert run.returncode == 0
+        assert np.load(out)["echoes"].shape == (4, 4, 1024)
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=10) == 0
+
+
+def test_bench_measure_reports_its_keys(emulator: BoardEmulator) -> None:
+    from sonar_env.board.bench import measure
+
+    with BoardBackend(emulator.port) as bb:
+        out = measure(bb, 5, warmup=1)
+    assert out["acquisitions_per_s"] > 0 and out["host_overhead_ms"] >= 0
+    # 16 DATA frames of 2,064-byte payloads plus framing, and the ACQUIRE request.
+    assert 33_000 < out["bytes_per_acquisition"] < 34_000
+    assert out["wire_ms"] == pytest.approx(out["bytes_per_acquisition"] * 10 / 921_600 * 1e3)
+
+
+def test_cli_parsers_refuse_bad_input(tmp_path: Path) -> None:
+    from sonar_env.board.emulator import parse_pose
+    from sonar_env.cli.board import load_rig
+
+    assert parse_pose("0.1,-0.2,1.5") == Pose(0.1, -0.2, 1.5)
+    with pytest.raises(ValueError, match="X,Y,HEADING"):
+        parse_pose("1,2")
+    rig_file = tmp_path / "rig.json"
+    rig_file.write_text('{"noise_lsb": 0.5, "rx_gain_db": [0, 0, 0, 0]}')
+    rig = load_rig(rig_file)
+    assert rig.noise_lsb == 0.5 and rig.rx_gain_db == (0.0, 0.0, 0.0, 0.0)
+    assert rig.tx_gain_db == Rig.paper().tx_gain_db
+    rig_file.write_text('{"noise": 1}')
+    with pytest.raises(ValueError, match="unknown Rig fields"):
+        load_rig(rig_file)
+    with pytest.raises(ValueError, match="int16"):
+        EmulatedBoard(rig=Rig.paper(adc_bits=18))
+
+
+@pytest.mark.slow
+def test_thousand_acquisitions_through_a_faulty_line() -> None:
+    """The issue's figure: corrupt=1e-5,drop=1e-5, 1,000 acquisitions, all clean, >= 95%."""
+    exe = [sys.executable, "-m", "sonar_env.cli", "board", "emulate", "--noise-free"]
+    clean_emu = start(noise_free=True, seed=3)
+    with BoardBackend(clean_emu.port) as bb:
+        clean = bb.acquire(Pose()).echoes
+    clean_emu.stop()
+    proc = subprocess.Popen(
+        [*exe, "--seed", "3", "--faults", "corrupt=1e-5,drop=1e-5"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        port = proc.stdout.readline().strip()
+        got = wrong = errors = needed_retries = 0
+        with BoardBackend(port) as bb:
+            for _ in range(1000):
+                try:
+                    acq = bb.acquire(Pose())
+                except BoardError:
+                    errors += 1
+                    continue
+                got += 1
+                wrong += not np.array_equal(acq.echoes, clean)
+                needed_retries += acq.meta["retries"] > 0
+            stats = bb.stats
+        print(
+            f"faults: {got}/1000 returned, {wrong} wrong, {errors} errors, {needed_retries} "
+            f"needed retries ({stats.retries} re-sends, {stats.chunks_reread} chunks re-read, "
+            f"{bb._decoder.rejected} corrupt frames dropped)"
+        )
+        assert wrong == 0 and got >= 950
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_unplug_during_the_handshake_is_typed() -> None:
+    emu = start(FaultSpec(disconnect_after=1), noise_free=True)  # READY, then half a HELLO
+    try:
+        with pytest.raises(BoardDisconnected, match="handshake"):
+            BoardBackend(emu.port, timeout=1.0)
+    finally:
+        emu.stop()
+
+
+def test_a_board_reset_mid_session_is_recovered(emulator: BoardEmulator) -> None:
+    with BoardBackend(emulator.port) as bb:
+        bb.configure(n_samples=256)
+        before = bb.acquire(Pose()).echoes
+        # A brown-out: the board restarts on its own and says READY.
+        emulator.board.reset()
+        emulator._send(emulator.board.ready())
+        after = bb.acquire(Pose())
+        assert bb.stats.board_resets == 1
+        assert after.echoes.shape == (4, 4, 256) and np.array_equal(after.echoes, before)
+        # Capture 1 may have been fired before the driver read READY; it is discarded.
+        assert after.meta["capture_id"] in (1, 2)
