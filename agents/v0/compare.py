@@ -154,38 +154,8 @@ def compare(
     return results
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """CLI arguments of `sonar-env compare`."""
-    parser.add_argument(
-        "--policies",
-        default="static,random,heuristic,nbv,ppo",
-        help="comma-separated policy names or model paths (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--episodes", type=int, default=200, help="episodes per policy (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--seed",
-        type=int,
-        default=2026,
-        help="held-out scene seed, never a training seed (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=Path("runs/compare"),
-        help="folder for the table and plots (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--run", type=Path, help="a training run directory, for the learning curve (default: none)"
-    )
-    parser.add_argument(
-        "--json", type=Path, help="also write the results here (default: not written)"
-    )
-
-
 def run(args: argparse.Namespace) -> int:
-    """Run `sonar-env compare`."""
+    """Run `sonar-env compare --env v0`."""
     single_thread_blas()
     results = compare(
         [p.strip() for p in args.policies.split(",") if p.strip()],

@@ -21,7 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "paper": ("sonar_env.experiments.paper", "the paper's 59-configuration experiment"),
     "train": ("sonar_env.cli.train", "train a repositioning policy with stable-baselines3"),
     "evaluate": ("sonar_env.cli.evaluate", "evaluate a policy on held-out scenes"),
-    "compare": ("agents.v0.compare", "evaluate several policies; table and plots"),
+    "compare": ("sonar_env.cli.compare", "evaluate several policies; table and plots"),
     "benchmark": ("agents.benchmark", "the benchmark: every task's test split, every policy, CIs"),
     "calibrate": ("sonar_env.cli.calibrate", "measure H on the board, resumable (HDF5)"),
     "record": ("sonar_env.cli.record", "record every acquisition of a session to HDF5"),

@@ -28,24 +28,29 @@ from typing import Any
 import numpy as np
 
 from sonar_env.backends.base import AcquisitionBackend
+from sonar_env.envs import NEWEST, VERSIONS, env_id
 from sonar_env.geometry import Pose
 from sonar_env.scene import Scene
 
 
 def make_env(
-    backend: AcquisitionBackend, sensing_matrix: Any = None, background: Any = None
+    backend: AcquisitionBackend,
+    sensing_matrix: Any = None,
+    background: Any = None,
+    version: str = "v1",
 ) -> Any:
-    """The env a policy recording runs in (and its replay must use: see agents.v0.evaluate).
+    """The env a policy recording runs in (and its replay must use: see agents.evaluate).
 
-    SonarMapping-v1's cluster task on the backend, with the ground-truth-free reward: the
-    board's frame origin is the start pose, 0.3 m in from the map's -x edge.
+    SonarMapping ``version``'s cluster task on the backend, with the ground-truth-free
+    reward: the board's frame origin is the start pose, 0.3 m in from the map's -x edge.
     """
     import gymnasium as gym
 
-    import sonar_env
+    from sonar_env.envs import env_id, register_envs
 
+    register_envs()
     return gym.make(
-        sonar_env.ENV_ID_V1,
+        env_id(version),
         task="cluster",
         backend=backend,
         reward="infogain",
@@ -120,6 +125,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the pose each episode starts at, X,Y,HEADING_DEG (default: %(default)s)",
     )
     parser.add_argument(
+        "--env",
+        choices=sorted(VERSIONS),
+        default=NEWEST,
+        help="the SonarMapping version a --policy runs in (default: %(default)s)",
+    )
+    parser.add_argument(
         "--sensing-matrix",
         default=None,
         help="a calibration file (sonar-env calibrate) for the env's reconstructions "
@@ -166,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
             "start_pose": [start.x, start.y, start.heading],
             "poses_file": str(args.poses) if args.poses else None,
             "sensing_matrix": args.sensing_matrix,
-            "env": "sonar_env/SonarMapping-v0",
+            "env": env_id(args.env),
         }
         writer = RecordingWriter(
             args.out,
@@ -213,7 +224,7 @@ def _record_policy(
         from sonar_env.sensing.model import load_calibration
 
         sensing_matrix, background = load_calibration(args.sensing_matrix)
-    env = make_env(backend, sensing_matrix, background)
+    env = make_env(backend, sensing_matrix, background, args.env)
     policy = load_policy(args.policy, task="cluster", seed=args.seed)
     # The emulator's scene stays in the file: the env on a board knows no ground truth.
     options: dict[str, Any] = {"pose": start}

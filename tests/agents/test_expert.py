@@ -128,9 +128,8 @@ def test_expert_is_deterministic_and_runs_through_the_rollouts():
 
 
 def test_expert_refuses_a_backend_without_ground_truth(tmp_path):
-    from tests.test_recording import _record
-
     from sonar_env.backends.replay import ReplayBackend
+    from tests.backends.test_recording import _record
 
     path = tmp_path / "run.h5"
     _record(path, 2)

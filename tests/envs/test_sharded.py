@@ -19,7 +19,9 @@ N = 5  # an uneven split: shards of 2 and 3, or 2, 1 and 2
 
 @pytest.mark.parametrize("workers", [2, 3])
 def test_shards_give_the_batched_envs_episodes_bit_for_bit(workers):
-    sharded = ShardedVectorEnv(N, workers=workers, max_episode_steps=MAX_EPISODE_STEPS)
+    sharded = ShardedVectorEnv(
+        N, workers=workers, batched=BatchedSonarMappingEnv, max_episode_steps=MAX_EPISODE_STEPS
+    )
     batched = BatchedSonarMappingEnv(N, max_episode_steps=MAX_EPISODE_STEPS)
     try:
         assert sharded.observation_space == batched.observation_space
@@ -103,7 +105,7 @@ def test_bad_workers_raise(kwargs, word):
 
 
 def test_errors_are_raised_and_the_env_stays_usable():
-    env = ShardedVectorEnv(4, workers=2)
+    env = ShardedVectorEnv(4, workers=2, batched=BatchedSonarMappingEnv)
     try:
         env.reset(seed=0)
         with pytest.raises(ValueError, match="options"):
@@ -120,12 +122,14 @@ def test_errors_are_raised_and_the_env_stays_usable():
 def test_a_bad_keyword_fails_in_the_constructor_and_leaves_no_worker():
     before = set(multiprocessing.active_children())
     with pytest.raises(ValueError, match="render"):
-        ShardedVectorEnv(4, workers=2, render_mode="rgb_array")
+        ShardedVectorEnv(4, workers=2, batched=BatchedSonarMappingEnv, render_mode="rgb_array")
     assert set(multiprocessing.active_children()) <= before
 
 
 def test_a_bad_action_is_refused_before_any_shard_steps():
-    sharded = ShardedVectorEnv(3, workers=2, max_episode_steps=MAX_EPISODE_STEPS)
+    sharded = ShardedVectorEnv(
+        3, workers=2, batched=BatchedSonarMappingEnv, max_episode_steps=MAX_EPISODE_STEPS
+    )
     batched = BatchedSonarMappingEnv(3, max_episode_steps=MAX_EPISODE_STEPS)
     try:
         assert same(sharded.reset(seed=2), batched.reset(seed=2))
@@ -143,7 +147,7 @@ def test_with_the_image_observation_shards_agree_but_for_float32_rounding():
     # may differ in the last float32 bits between shards of 2 and one batch of 4; the
     # supports, and so maps, rewards and infos, do not.
     kwargs = {"observe_image": True, "max_episode_steps": MAX_EPISODE_STEPS}
-    sharded = ShardedVectorEnv(4, workers=2, **kwargs)
+    sharded = ShardedVectorEnv(4, workers=2, batched=BatchedSonarMappingEnv, **kwargs)
     batched = BatchedSonarMappingEnv(4, **kwargs)
     try:
         results = [(sharded.reset(seed=5), batched.reset(seed=5))]
@@ -161,7 +165,7 @@ def test_with_the_image_observation_shards_agree_but_for_float32_rounding():
 
 
 def test_a_dead_worker_is_a_clear_error():
-    env = ShardedVectorEnv(4, workers=2)
+    env = ShardedVectorEnv(4, workers=2, batched=BatchedSonarMappingEnv)
     try:
         env.reset(seed=0)
         env._processes[0].kill()

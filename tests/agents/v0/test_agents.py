@@ -72,6 +72,8 @@ def test_tiny_training_run_end_to_end(tmp_path):
         main(
             [
                 "evaluate",
+                "--env",
+                "v0",
                 "--policy",
                 str(model),
                 "--episodes",
