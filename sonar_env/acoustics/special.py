@@ -15,7 +15,7 @@ L. Moshier (``j1.c``, release 2.8; ``fresnl.c``, release 2.1; ``polevl.c``):
 The coefficients are copied verbatim from the Cephes sources and the operations are done in
 the same order, without ``fastmath``, so that the results are bit-identical to
 ``scipy.special.j1`` and ``scipy.special.fresnel`` (scipy 1.17.1, x86-64; checked by
-``tests/test_acoustics_special.py``).
+``tests/acoustics/test_special.py``).
 
 Why not call scipy's own exports? ``scipy.special.cython_special`` exports ``j1`` and
 ``fresnel`` (``__pyx_fuse_1fresnel``) as C functions that numba can call through
