@@ -188,7 +188,8 @@ def figure(
     ax.set_aspect("equal")
     ax.legend(loc="lower right", fontsize=7)
     grid = sonar.map.to_occupancy_grid()
-    cells = np.asarray(grid["data"]).reshape(grid["height"], grid["width"]).astype(float)
+    shape = (grid["info"]["height"], grid["info"]["width"])
+    cells = np.asarray(grid["data"]).reshape(shape).astype(float)
     cells[cells < 0] = np.nan
     ax = axes[1]
     ax.imshow(cells, origin="lower", extent=extent, cmap="viridis", vmin=0, vmax=100)

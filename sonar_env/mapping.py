@@ -10,8 +10,9 @@ Thrun, Burgard & Fox 2005, ch. 9, for the log-odds form).
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -265,41 +266,117 @@ class OccupancyMap:
         """World centres of the occupied cells, shape (k, 2)."""
         return self._centers[self.occupied.reshape(-1)]
 
-    def to_occupancy_grid(self, frame_id: str = "map", stamp: float = 0.0) -> dict[str, Any]:
-        """The map as the fields of a ROS ``nav_msgs/OccupancyGrid``.
+    def to_occupancy_grid(self, frame_id: str = "map", stamp: float = 0.0) -> OccupancyGrid:
+        """The map as a ROS 2 ``nav_msgs/msg/OccupancyGrid``, field for field, as nested dicts.
 
-        The layout is ROS's (REP 103, ``nav_msgs/MapMetaData``): cell ``(ix, iy)`` is
+        The layout is ROS's (REP 103, ``nav_msgs/msg/MapMetaData``): cell ``(ix, iy)`` is
         ``data[iy * width + ix]``, row-major from the origin, x along a row; the origin is
         the world pose of cell (0, 0)'s outer corner. Values are occupancy probability in
         percent, 0..100, and -1 for cells no reading has covered.
 
         Args:
             frame_id: The header's frame (``map`` by default).
-            stamp: The header's time stamp, seconds.
+            stamp: The header's time stamp (and ``info.map_load_time``), seconds.
 
         Returns:
-            ``{"frame_id", "stamp", "resolution", "width", "height", "origin", "data"}``:
-            resolution in m/cell, width and height in cells, origin a
-            ``geometry_msgs/Pose`` as nested dicts (``position`` x, y, z and
-            ``orientation`` x, y, z, w), data an int8 array of ``width * height``.
+            ``{"header": {"stamp": {"sec", "nanosec"}, "frame_id"}, "info":
+            {"map_load_time", "resolution", "width", "height", "origin": {"position":
+            {"x", "y", "z"}, "orientation": {"x", "y", "z", "w"}}}, "data"}``: resolution
+            in m/cell, width and height in cells, data an int8 array of ``width * height``.
+            The flat keys of earlier versions (``frame_id``, ``stamp`` in float seconds,
+            ``resolution``, ``width``, ``height``, ``origin``) still read, with a
+            DeprecationWarning, for this version only.
         """
         ny, nx = self.world.shape
         percent = np.rint(100.0 * self.probability).astype(np.int8)
         percent[self.views == 0] = -1
         x0, y0 = self.world.origin
-        return {
-            "frame_id": frame_id,
-            "stamp": float(stamp),
-            "resolution": float(self.world.resolution),
-            "width": nx,
-            "height": ny,
-            "origin": {
-                "position": {"x": float(x0), "y": float(y0), "z": 0.0},
-                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+        time = ros_time(stamp)
+        return OccupancyGrid(
+            {
+                "header": {"stamp": time, "frame_id": frame_id},
+                "info": {
+                    "map_load_time": dict(time),
+                    "resolution": float(self.world.resolution),
+                    "width": nx,
+                    "height": ny,
+                    "origin": {
+                        "position": {"x": float(x0), "y": float(y0), "z": 0.0},
+                        "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                    },
+                },
+                # (ny, nx) with row iy along world y is already ROS's row-major order.
+                "data": percent.reshape(-1),
             },
-            # (ny, nx) with row iy along world y is already ROS's row-major order.
-            "data": percent.reshape(-1),
-        }
+            stamp=float(stamp),
+        )
+
+
+def ros_time(seconds: float) -> dict[str, int]:
+    """``builtin_interfaces/msg/Time`` of ``seconds``: ``{"sec", "nanosec"}``, whole ns.
+
+    Raises:
+        ValueError: If ``seconds`` is not finite.
+    """
+    if not math.isfinite(seconds):
+        raise ValueError(f"a ROS time stamp must be a finite number of seconds, got {seconds}")
+    # Floor division keeps nanosec in [0, 1e9) for times before 0 too, as ROS 2 does.
+    ns = round(seconds * 1e9)
+    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+
+
+class OccupancyGrid(dict[str, Any]):
+    """A ``nav_msgs/msg/OccupancyGrid`` as nested dicts (``header``, ``info``, ``data``).
+
+    The flat keys of the earlier ``to_occupancy_grid()`` (``frame_id``, ``stamp``,
+    ``resolution``, ``width``, ``height``, ``origin``) still read through ``[]`` and
+    ``get`` for one version, each with a DeprecationWarning naming its new place; they are
+    not among the keys, so iterating gives the message's fields only.
+
+    Args:
+        fields: The message's three fields.
+        stamp: The header's stamp in float seconds (what the flat ``stamp`` key returns).
+    """
+
+    #: Deprecated flat key -> its place in the message.
+    FLAT_KEYS: ClassVar[dict[str, tuple[str, str]]] = {
+        "frame_id": ("header", "frame_id"),
+        "resolution": ("info", "resolution"),
+        "width": ("info", "width"),
+        "height": ("info", "height"),
+        "origin": ("info", "origin"),
+        "stamp": ("header", "stamp"),
+    }
+
+    def __init__(self, fields: dict[str, Any], stamp: float = 0.0) -> None:
+        super().__init__(fields)
+        self.stamp_seconds = float(stamp)
+
+    def __missing__(self, key: str) -> Any:
+        return self._flat(key, stacklevel=3)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        """``self[key]`` (a deprecated flat key warns), or ``default`` if there is none."""
+        if key in self:
+            return self[key]
+        return self._flat(key, stacklevel=3) if key in self.FLAT_KEYS else default
+
+    def _flat(self, key: str, stacklevel: int) -> Any:
+        """A deprecated flat key's value, warning at the caller's line."""
+        if key not in self.FLAT_KEYS:
+            raise KeyError(key)
+        outer, inner = self.FLAT_KEYS[key]
+        hint = f"grid[{outer!r}][{inner!r}]" + (
+            " (a builtin_interfaces/msg/Time: sec, nanosec)" if key == "stamp" else ""
+        )
+        warnings.warn(
+            f"OccupancyGrid[{key!r}] is deprecated and goes in the next version: the grid is "
+            f"nested as the ROS 2 message, read {hint}",
+            DeprecationWarning,
+            stacklevel=stacklevel,
+        )
+        # The flat stamp was float seconds; the nested one is a Time.
+        return self.stamp_seconds if key == "stamp" else self[outer][inner]
 
 
 @dataclass(frozen=True)

@@ -52,10 +52,54 @@ def test_occupancy_grid_matches_a_hand_made_layout():
     expected = np.array([u, u, u, 100, u, 50, u, u, 0, u, u, u], dtype=np.int8)
     np.testing.assert_array_equal(grid["data"], expected)
     assert grid["data"].dtype == np.int8
-    assert (grid["width"], grid["height"], grid["resolution"]) == (4, 3, 0.5)
-    assert grid["origin"]["position"] == {"x": 1.0, "y": 2.0, "z": 0.0}
-    assert grid["origin"]["orientation"]["w"] == 1.0
-    assert (grid["frame_id"], grid["stamp"]) == ("odom", 1.5)
+    info = grid["info"]
+    assert (info["width"], info["height"], info["resolution"]) == (4, 3, 0.5)
+    assert info["origin"]["position"] == {"x": 1.0, "y": 2.0, "z": 0.0}
+    assert info["origin"]["orientation"]["w"] == 1.0
+    assert grid["header"] == {"stamp": {"sec": 1, "nanosec": 500_000_000}, "frame_id": "odom"}
+    assert info["map_load_time"] == grid["header"]["stamp"]
+
+
+def test_occupancy_grid_nests_as_the_ros2_message_field_for_field():
+    pytest.importorskip("rosbags")
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+
+    def fields(msgtype: str) -> list[str]:
+        return [name for name, _ in ts.fielddefs[msgtype][1]]
+
+    m = OccupancyMap(WorldGrid(1.0, 0.5, 0.25), RoiGrid(2, 2, 0.25, (0.5, 0.0)))
+    grid = m.to_occupancy_grid(stamp=2.25)
+    assert list(grid) == fields("nav_msgs/msg/OccupancyGrid")
+    assert list(grid["header"]) == fields("std_msgs/msg/Header")
+    assert list(grid["header"]["stamp"]) == fields("builtin_interfaces/msg/Time")
+    assert list(grid["info"]) == fields("nav_msgs/msg/MapMetaData")
+    assert list(grid["info"]["origin"]) == fields("geometry_msgs/msg/Pose")
+    assert list(grid["info"]["origin"]["position"]) == fields("geometry_msgs/msg/Point")
+    assert list(grid["info"]["origin"]["orientation"]) == fields("geometry_msgs/msg/Quaternion")
+
+
+def test_occupancy_grid_flat_keys_still_read_with_a_deprecation_warning():
+    m = OccupancyMap(WorldGrid(2.0, 1.5, 0.5, (1.0, 2.0)), RoiGrid(2, 2, 0.5, (1.0, 0.0)))
+    grid = m.to_occupancy_grid(frame_id="odom", stamp=1.5)
+    old = {
+        "frame_id": "odom",
+        "stamp": 1.5,  # float seconds, as the flat grid had it
+        "resolution": 0.5,
+        "width": 4,
+        "height": 3,
+        "origin": grid["info"]["origin"],
+    }
+    for key, value in old.items():
+        with pytest.warns(DeprecationWarning, match=rf"\['{key}'\] is deprecated"):
+            assert grid[key] == value
+        with pytest.warns(DeprecationWarning):
+            assert grid.get(key) == value
+        assert key not in grid  # the message's fields only: old keys are not listed
+    assert grid.get("nope", 7) == 7
+    with pytest.raises(KeyError):
+        grid["nope"]
 
 
 def test_occupancy_grid_cell_of_a_fused_pole_is_where_ros_puts_it():
@@ -66,10 +110,11 @@ def test_occupancy_grid_cell_of_a_fused_pole_is_where_ros_puts_it():
     for _ in range(3):
         m.fuse(pose, detected)
     grid = m.to_occupancy_grid()
+    info = grid["info"]
     k = int(np.argmax(grid["data"]))
-    ix, iy = k % grid["width"], k // grid["width"]
-    x = grid["origin"]["position"]["x"] + (ix + 0.5) * grid["resolution"]
-    y = grid["origin"]["position"]["y"] + (iy + 0.5) * grid["resolution"]
+    ix, iy = k % info["width"], k // info["width"]
+    x = info["origin"]["position"]["x"] + (ix + 0.5) * info["resolution"]
+    y = info["origin"]["position"]["y"] + (iy + 0.5) * info["resolution"]
     assert math.hypot(x - 0.7, y - 0.3) < 0.025
     assert grid["data"][k] == round(100 / (1 + math.exp(-3.0)))
 

@@ -223,7 +223,8 @@ class McapLog:
     def grid(self, occupancy_map: OccupancyMap, t: float) -> None:
         """The map at ``t`` on ``/map``: ROS OccupancyGrid values as one INT8 field."""
         g = occupancy_map.to_occupancy_grid(self.frame_id, t)
-        origin = g["origin"]
+        info = g["info"]
+        origin = info["origin"]
         self._write(
             "/map",
             t,
@@ -231,9 +232,9 @@ class McapLog:
                 "timestamp": _stamp(t),
                 "frame_id": self.frame_id,
                 "pose": {"position": origin["position"], "orientation": origin["orientation"]},
-                "column_count": g["width"],
-                "cell_size": {"x": g["resolution"], "y": g["resolution"]},
-                "row_stride": g["width"],
+                "column_count": info["width"],
+                "cell_size": {"x": info["resolution"], "y": info["resolution"]},
+                "row_stride": info["width"],
                 "cell_stride": 1,
                 "fields": [{"name": "occupancy", "offset": 0, "type": INT8}],
                 "data": base64.b64encode(np.asarray(g["data"], dtype=np.int8).tobytes()).decode(),
