@@ -9,7 +9,9 @@ the pose the bar has when it fires) and fuses every reading into its map.
 Run: ``MUJOCO_GL=egl .venv/bin/python examples/mujoco_diff_drive.py`` (needs the
 ``.[mujoco]`` extra; headless; about 10 s). Prints the map's score and writes
 ``runs/mujoco_diff_drive.png``: the robot in MuJoCo, the map against the truth, and the
-ROS OccupancyGrid the map exports.
+ROS OccupancyGrid the map exports. ``--rosbag DIR`` also writes a ROS 2 bag (``.[ros2]``),
+``--mcap FILE`` a Foxglove log, ``--fuse-at estimate`` fuses at the odometry corrected by
+scan alignment instead of the bar's true pose.
 """
 
 from __future__ import annotations
@@ -17,8 +19,9 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import matplotlib
 
@@ -63,14 +66,52 @@ def build() -> tuple[Any, Any, Scene]:
     return model, data, scene
 
 
-def run(policy_name: str, max_actions: int, out: Path, mcap: Path | None = None) -> int:
-    """Map the room with a v1 policy; print the score; write the figure (and the log)."""
-    wall = time.perf_counter()
-    single_thread_blas()  # small matrices: threaded BLAS only fights for the cores
+@dataclass
+class RoomRun:
+    """One run of the example: the MuJoCo state, the sensor and what the robot did.
+
+    Attributes:
+        model: The MuJoCo model.
+        data: Its data at the end of the run.
+        scene: The room's Scene (the truth).
+        sonar: The sensor, its map as the run left it (its bag, if any, closed).
+        robot: The robot's odometry and controller.
+        path: The bar's true pose after each action.
+        odometry: The bar's odometry pose after each action.
+        actions: The policy's actions, by name.
+        log_messages: Messages written to the MCAP log and to the ROS 2 bag (0 for none).
+    """
+
+    model: Any
+    data: Any
+    scene: Scene
+    sonar: MujocoSonar
+    robot: DiffDrive
+    path: list[Pose]
+    odometry: list[Pose]
+    actions: list[str]
+    log_messages: tuple[int, int] = (0, 0)
+
+
+def simulate(
+    policy_name: str,
+    max_actions: int,
+    mcap: Path | None = None,
+    rosbag: Path | None = None,
+    fuse_at: Literal["truth", "estimate"] = "truth",
+) -> RoomRun:
+    """Map the room with a v1 policy, logging to MCAP and a ROS 2 bag if asked."""
     model, data, scene = build()
     # The v1 field of view, which the v1 policies were trained on (4.4 readings a second).
     sonar = MujocoSonar(
-        model, data, site="sonar_bar", roi=V1_ROI, world=WORLD, rng=np.random.default_rng(0)
+        model,
+        data,
+        site="sonar_bar",
+        roi=V1_ROI,
+        world=WORLD,
+        rng=np.random.default_rng(0),
+        fuse_at=fuse_at,
+        rosbag=rosbag,
     )
     robot = DiffDrive(model, data)
     policy = load_policy(policy_name, task="room")
@@ -83,7 +124,8 @@ def run(policy_name: str, max_actions: int, out: Path, mcap: Path | None = None)
         log = McapLog(mcap)
 
     def step(d: Any) -> None:
-        reading = sonar.update(d)
+        # The controller has just updated the odometry for this step.
+        reading = sonar.update(d, odometry=robot.odometry)
         if reading is not None and log is not None:
             log.reading(reading)
             log.grid(sonar.map, reading.stamp)
@@ -107,23 +149,49 @@ def run(policy_name: str, max_actions: int, out: Path, mcap: Path | None = None)
             robot.drive_to(data, target_v1(robot.odometry, a), on_step=step)
         path.append(robot.true_pose(data))
         odometry.append(robot.odometry)
-    score = sonar.score(data, tolerance=0.03)
-    truth = robot.true_pose(data)
-    error = math.hypot(truth.x - robot.odometry.x, truth.y - robot.odometry.y)
-    print(
-        f"map score: {int(score.resolved.sum())}/{len(score.resolved)} poles resolved, "
-        f"{score.false_positives} false positives, exact map {score.exact}"
-    )
-    print(
-        f"{len(actions)} actions ({', '.join(actions)}); {sonar.readings} readings in "
-        f"{data.time:.1f} s simulated ({time.perf_counter() - wall:.1f} s wall); "
-        f"odometry error {100 * error:.1f} cm"
-    )
-    figure(model, data, sonar, scene, path, odometry, out)
-    print(f"figure: {out}")
+    messages = [0, 0]
     if log is not None:
         log.close()
-        print(f"MCAP log for Foxglove: {mcap} ({log.messages} messages)")
+        messages[0] = log.messages
+    if sonar.bag is not None:
+        messages[1] = sonar.bag.messages
+        sonar.close()
+    return RoomRun(
+        model, data, scene, sonar, robot, path, odometry, actions, (messages[0], messages[1])
+    )
+
+
+def run(
+    policy_name: str,
+    max_actions: int,
+    out: Path,
+    mcap: Path | None = None,
+    rosbag: Path | None = None,
+    fuse_at: Literal["truth", "estimate"] = "truth",
+) -> int:
+    """Map the room with a v1 policy; print the score; write the figure (and the logs)."""
+    wall = time.perf_counter()
+    single_thread_blas()  # small matrices: threaded BLAS only fights for the cores
+    r = simulate(policy_name, max_actions, mcap, rosbag, fuse_at)
+    score = r.sonar.score(r.data, tolerance=0.03)
+    truth = r.robot.true_pose(r.data)
+    error = math.hypot(truth.x - r.robot.odometry.x, truth.y - r.robot.odometry.y)
+    print(
+        f"map score: {int(score.resolved.sum())}/{len(score.resolved)} poles resolved, "
+        f"{score.false_positives} false positives, exact map {score.exact} "
+        f"(fused at the {fuse_at})"
+    )
+    print(
+        f"{len(r.actions)} actions ({', '.join(r.actions)}); {r.sonar.readings} readings in "
+        f"{r.data.time:.1f} s simulated ({time.perf_counter() - wall:.1f} s wall); "
+        f"odometry error {100 * error:.1f} cm"
+    )
+    figure(r.model, r.data, r.sonar, r.scene, r.path, r.odometry, out)
+    print(f"figure: {out}")
+    if mcap is not None:
+        print(f"MCAP log for Foxglove: {mcap} ({r.log_messages[0]} messages)")
+    if rosbag is not None:
+        print(f"ROS 2 bag: {rosbag} ({r.log_messages[1]} messages)")
     return 0
 
 
@@ -268,6 +336,19 @@ def main() -> int:
         help="also write the run as an MCAP log for Foxglove (needs .[mcap]; default: none)",
     )
     parser.add_argument(
+        "--rosbag",
+        type=Path,
+        default=None,
+        help="also write the run as a ROS 2 bag at this new folder (needs .[ros2]; default: none)",
+    )
+    parser.add_argument(
+        "--fuse-at",
+        choices=("truth", "estimate"),
+        default="truth",
+        help="fuse each reading at the bar's true pose or at the odometry corrected by scan "
+        "alignment (default truth)",
+    )
+    parser.add_argument(
         "--compare",
         type=int,
         default=0,
@@ -285,7 +366,7 @@ def main() -> int:
         raise SystemExit("sonar-env: error: --actions must be >= 1 and --compare >= 0")
     if args.compare:
         return compare(args.policy, args.task, args.split, args.compare, args.seed)
-    return run(args.policy, args.actions, args.out, args.mcap)
+    return run(args.policy, args.actions, args.out, args.mcap, args.rosbag, args.fuse_at)
 
 
 if __name__ == "__main__":

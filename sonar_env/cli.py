@@ -27,6 +27,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("sonar_env.record_cli", "record every acquisition of a session to HDF5"),
     "fidelity": ("sonar_env.fidelity", "fit the simulator's rig and air to a recording"),
     "board": ("sonar_env.board.cli", "the sonar board: emulate one on a pty, info, acquire"),
+    "replay-path": (
+        "sonar_env.integrations.replay_path",
+        "the sonar along a robot's recorded path (ROS 2 bag in, ROS 2 bag and figure out)",
+    ),
 }
 BENCHES: dict[str, tuple[str, str]] = {
     "recon": ("recon.bench", "OMP-C throughput against a textbook baseline"),

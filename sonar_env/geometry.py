@@ -84,6 +84,11 @@ class Pose:
         dx, dy = other.x - self.x, other.y - self.y
         return dx * c + dy * s, dy * c - dx * s, other.heading - self.heading
 
+    def inverse(self) -> Pose:
+        """The inverse transform: ``self.compose(*self.inverse().as_array())`` is the origin."""
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        return Pose(-(c * self.x + s * self.y), s * self.x - c * self.y, wrap_angle(-self.heading))
+
     def as_array(self) -> NDArray[np.float64]:
         """Return ``[x, y, heading]``."""
         return np.array([self.x, self.y, self.heading])

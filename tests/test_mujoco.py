@@ -417,3 +417,85 @@ def test_roi_picks_the_field_of_view_and_conflicts_with_a_given_matrix():
     H = default_sensing_matrix(V1_ROI, sonar.rig, sonar.medium)
     with pytest.raises(ValueError, match="not both"):
         MujocoSonar(model, data, sensing_matrix=H, roi=V1_ROI)
+
+
+def _run_static(sonar, model, data, seconds, odometry=None):
+    """Step a static bar for ``seconds``; ``odometry(truth, t)`` gives update's odometry."""
+    mujoco = _mujoco()
+    from sonar_env.integrations.mujoco import site_pose
+
+    readings = []
+    for _ in range(int(seconds / model.opt.timestep)):
+        mujoco.mj_step(model, data)
+        truth = site_pose(data, sonar.site_id)
+        odo = None if odometry is None else odometry(truth, float(data.time))
+        r = sonar.update(data, odometry=odo)
+        if r is not None:
+            readings.append(r)
+    return readings
+
+
+def test_fuse_at_truth_is_the_default_and_odometry_only_reports():
+    mujoco = _mujoco()
+    from sonar_env.integrations.mujoco import MujocoSonar
+
+    model = mujoco.MjModel.from_xml_string(_bar_xml(POLES, mocap=True))
+    plain = MujocoSonar(model, mujoco.MjData(model))
+    told = MujocoSonar(model, mujoco.MjData(model))
+    assert plain.fuse_at == "truth"
+    a = _run_static(plain, model, mujoco.MjData(model), 0.5)
+    drift = Pose(0.01, -0.01, 0.02)
+    b = _run_static(told, model, mujoco.MjData(model), 0.5, lambda p, t: drift)
+    np.testing.assert_array_equal(plain.map.log_odds, told.map.log_odds)
+    for ra, rb in zip(a, b, strict=True):
+        assert ra.pose == rb.pose == ra.true_pose and ra.odometry is None
+        assert rb.odometry is not None
+        assert rb.odometry.as_array() == pytest.approx(drift.as_array())
+
+
+def test_fuse_at_estimate_corrects_a_jump_of_the_odometry_and_keeps_the_correction():
+    mujoco = _mujoco()
+    from sonar_env.integrations.mujoco import MujocoSonar
+
+    model = mujoco.MjModel.from_xml_string(_bar_xml(POLES, mocap=True))
+    data = mujoco.MjData(model)
+    with pytest.raises(ValueError, match="'truth' or 'estimate'"):
+        MujocoSonar(model, data, fuse_at="odometry")  # type: ignore[arg-type]
+    sonar = MujocoSonar(model, data, fuse_at="estimate")
+    with pytest.raises(ValueError, match=r"update\(data, odometry=\.\.\.\)"):
+        sonar.update(data)
+    # Exact odometry for a second, then a slip of 4 mm, -2 mm and 0.6 degrees.
+    slip = Pose(0.004, -0.002, math.radians(0.6))
+
+    def odometry(truth: Pose, t: float) -> Pose:
+        return truth if t < 1.0 else slip.compose(truth.x, truth.y, truth.heading)
+
+    readings = _run_static(sonar, model, data, 2.0, odometry)
+    before = [r for r in readings if r.shot_times[-1] < 1.0]
+    after = [r for r in readings if r.shot_times[0] >= 1.0]  # the one astride left out
+    assert len(before) >= 6 and len(after) >= 5
+    for r in before:  # nothing to correct: the estimate is the odometry, the truth
+        assert r.pose.as_array() == pytest.approx(r.true_pose.as_array(), abs=1e-12)
+
+    def error(p: Pose, truth: Pose) -> tuple[float, float]:
+        return math.hypot(p.x - truth.x, p.y - truth.y), abs(p.heading - truth.heading)
+
+    for r in after:
+        moved, turned = error(r.pose, r.true_pose)
+        odo_moved, odo_turned = error(r.odometry, r.true_pose)
+        assert moved < 0.8 * odo_moved and turned < 0.5 * odo_turned
+        # Fused where it is believed: the reading's world points are at the estimate.
+        np.testing.assert_allclose(
+            r.points, r.pose.to_world(sonar.sensor.sensing_matrix.grid.centers[r.detected])
+        )
+    # The correction is the world -> odom transform, kept from reading to reading.
+    c = sonar.odom_correction
+    np.testing.assert_allclose(
+        c.compose(
+            after[-1].odometry.x, after[-1].odometry.y, after[-1].odometry.heading
+        ).as_array(),
+        after[-1].pose.as_array(),
+        atol=1e-12,
+    )
+    score = sonar.score(data, tolerance=0.03)
+    assert score.resolved.all() and score.false_positives == 0

@@ -21,6 +21,7 @@ Needs the ``mujoco`` package: ``pip install "sonar-env[mujoco]"``.
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -33,10 +34,12 @@ from numpy.typing import NDArray
 from recon import RoiGrid, SensingMatrix
 from sonar_env import matching
 from sonar_env.acoustics import Medium, Rig
+from sonar_env.alignment import PointAlignmentConfig, align_points
 from sonar_env.backends.base import Acquisition
 from sonar_env.backends.simulated import SimulatedBackend
 from sonar_env.envs.sonar_mapping import GEOMETRIES
 from sonar_env.geometry import Pose, wrap_angle
+from sonar_env.integrations.timing import SensorTiming
 from sonar_env.mapping import OccupancyMap, WorldGrid
 from sonar_env.scene import Cylinder, Scene, Wall
 from sonar_env.sensing import default_sensing_matrix, simulated_background
@@ -67,97 +70,28 @@ DEFAULT_ROI: RoiGrid = GEOMETRIES["arena"].roi
 
 
 @dataclass(frozen=True)
-class SensorTiming:
-    """When the board's acquisitions happen and when their reconstructions are ready.
-
-    One cycle: the transmitters fire in turn, each followed by its listening window
-    (``shots * listen_s``); the samples then cross the serial link (start bit, 8 data bits,
-    stop bit per byte at ``baud``); the host reconstructs. The host asks for the next
-    capture as soon as the transfer ends and reconstructs while the board listens
-    (``overlap_reconstruction``), so the wire sets the rate (BRIEF section 6).
-
-    At the defaults and the default ROI (:data:`DEFAULT_ROI`) the gated window is samples
-    560-903 of each channel: 16 x 344 int16 = 11.0 kB, 0.119 s at 921,600 baud; with the
-    20.5 ms of listening a capture completes every 0.140 s (7.1 per second), each reading 5 ms
-    after its transfer. The v1 ROI's gate (samples 424-1023) takes 0.208 s (4.4 per second);
-    the whole record (``window="full"``, 32 KiB) 0.356 s.
-
-    Attributes:
-        shots: Transmitters fired per capture (each one shot).
-        listen_s: Listening window per shot, seconds (1024 samples at 200 kHz).
-        baud: Serial line rate, bits per second (the board's 921,600).
-        bits_per_byte: Bits on the wire per byte (8N1: 10).
-        bytes_per_sample: Bytes per sample on the wire (little-endian int16: 2).
-        window: "gated": only the samples between the range gate's first and last of every
-            channel cross the wire (a CONFIGURE of the sample window); "full": the record.
-        reconstruction_s: Host time from the last byte to the reading, seconds.
-        overlap_reconstruction: The next capture starts when a transfer ends (True) or when
-            its reconstruction ends (False).
-    """
-
-    shots: int = 4
-    listen_s: float = 5.12e-3
-    baud: float = 921_600.0
-    bits_per_byte: int = 10
-    bytes_per_sample: float = 2.0
-    window: Literal["gated", "full"] = "gated"
-    reconstruction_s: float = 5e-3
-    overlap_reconstruction: bool = True
-
-    def __post_init__(self) -> None:
-        if int(self.shots) != self.shots or self.shots < 1:
-            raise ValueError(f"SensorTiming.shots must be a positive integer, got {self.shots}")
-        for name in ("listen_s", "baud", "bits_per_byte", "bytes_per_sample"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise ValueError(
-                    f"SensorTiming.{name} must be a positive number, got {getattr(self, name)}"
-                )
-        if not (math.isfinite(self.reconstruction_s) and self.reconstruction_s >= 0):
-            raise ValueError(
-                f"SensorTiming.reconstruction_s must be >= 0 seconds, got {self.reconstruction_s}"
-            )
-        if self.window not in ("gated", "full"):
-            raise ValueError(f"SensorTiming.window must be 'gated' or 'full', got {self.window!r}")
-
-    def transfer_s(self, samples: int) -> float:
-        """Seconds on the wire for ``samples`` samples (all channels together)."""
-        return samples * self.bytes_per_sample * self.bits_per_byte / self.baud
-
-    def wire_samples(self, sensor: SonarSensor) -> int:
-        """Samples one capture sends for ``sensor``: the gated window or the whole record."""
-        H = sensor.sensing_matrix
-        channels, n = H.n_tx * H.n_rx, H.n_samples
-        picked = sensor.samples
-        if self.window == "full" or picked is None:
-            return channels * n
-        within = np.asarray(picked) % n
-        return channels * int(within.max() - within.min() + 1)
-
-    def schedule(self, sensor: SonarSensor) -> tuple[float, float, float]:
-        """``(shots_s, transfer_s, period_s)`` of one capture for ``sensor``."""
-        shots = self.shots * self.listen_s
-        transfer = self.transfer_s(self.wire_samples(sensor))
-        period = shots + transfer + (0.0 if self.overlap_reconstruction else self.reconstruction_s)
-        return shots, transfer, period
-
-
-@dataclass(frozen=True)
 class MujocoReading(Reading):
     """A :class:`~sonar_env.sensor.Reading` with its times and its world-frame points.
 
-    ``pose`` (the pose the reading is fused at) is the mean of ``shot_poses``.
+    ``pose`` is the pose the reading is fused at: ``true_pose`` (the mean of
+    ``shot_poses``) with ``fuse_at="truth"``, the estimate with ``fuse_at="estimate"``.
 
     Attributes:
         stamp: Simulated time the reading became available, seconds.
         shot_times: Simulated time of each shot, seconds.
         shot_poses: The bar's true pose at each shot (each shot is simulated from it).
-        points: The detections in the world frame, shape (k, 2), metres.
+        points: The detections in the world frame at ``pose``, shape (k, 2), metres.
+        true_pose: The mean of ``shot_poses``.
+        odometry: The mean of the odometry poses given to ``update`` at the shots (None
+            when none was given).
     """
 
     stamp: float = 0.0
     shot_times: tuple[float, ...] = ()
     shot_poses: tuple[Pose, ...] = ()
     points: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+    true_pose: Pose | None = None
+    odometry: Pose | None = None
 
 
 @dataclass(frozen=True)
@@ -471,9 +405,16 @@ class MujocoSonar:
     Call :meth:`update` after every ``mj_step``. A capture starts at the first call; shot k
     fires ``k * timing.listen_s`` later and is simulated from the site's pose at that
     instant (interpolated between physics steps); the reading is ready once the samples
-    have crossed the wire and been reconstructed (:class:`SensorTiming`). Readings are
-    fused into :attr:`map` at the mean of their shot poses (the site's true pose: give
-    ``fuse=False`` and fuse with your own localisation instead).
+    have crossed the wire and been reconstructed (:class:`SensorTiming`).
+
+    Readings are fused into :attr:`map` at the site's true pose by default
+    (``fuse_at="truth"``: the mean of the shot poses), which a real robot does not know.
+    ``fuse_at="estimate"`` fuses at what it knows: the odometry given to
+    :meth:`update`, corrected by scan-to-map alignment as the env does it
+    (:func:`sonar_env.alignment.align_points` of each reading's detections against those
+    of earlier readings). The correction is kept as the ``world -> odom`` transform
+    (:attr:`odom_correction`), so the odometry may drift on. ``fuse=False`` leaves the map
+    to your own localisation.
 
     What the sonar sees is read from the model once (and again per capture when an
     obstacle is on a moving body): vertical cylinders and capsules (poles), upright boxes
@@ -499,9 +440,18 @@ class MujocoSonar:
         sensor: A sensor to share (an env's: its simulator, H and background are used,
             and ``rig``, ``medium`` and ``sensing_matrix`` are then not given); its backend
             must be a :class:`~sonar_env.backends.simulated.SimulatedBackend`.
+        fuse_at: "truth" (default: the site's true pose) or "estimate" (the odometry given
+            to :meth:`update`, corrected by scan alignment).
+        alignment: The alignment's prior and window for ``fuse_at="estimate"`` (default:
+            the MuJoCo env's, the narrowest, ``PointAlignmentConfig().for_odometry(0, 0)``:
+            wheel and gyro odometry errs by far less than a millimetre between readings).
+        rosbag: Also write every reading, its TF and the map to a ROS 2 bag at this new
+            folder (:class:`~sonar_env.integrations.ros2.SonarBag`, simulated time; needs
+            ``.[ros2]``); call :meth:`close` to finish it.
 
     Raises:
-        ValueError: If ``site`` is not a site of the model, or ``sensor`` is not simulated.
+        ValueError: If ``site`` is not a site of the model, ``sensor`` is not simulated,
+            or ``fuse_at`` is neither "truth" nor "estimate".
     """
 
     def __init__(
@@ -520,7 +470,12 @@ class MujocoSonar:
         fuse: bool = True,
         continuous: bool = True,
         sensor: SonarSensor | None = None,
+        fuse_at: Literal["truth", "estimate"] = "truth",
+        alignment: PointAlignmentConfig | None = None,
+        rosbag: str | os.PathLike[str] | None = None,
     ) -> None:
+        if fuse_at not in ("truth", "estimate"):
+            raise ValueError(f"fuse_at must be 'truth' or 'estimate', got {fuse_at!r}")
         self.model = model
         site_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
         if site_id < 0:
@@ -586,8 +541,18 @@ class MujocoSonar:
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.fuse = fuse
         self.continuous = continuous
+        self.fuse_at = fuse_at
+        self.alignment = (
+            alignment if alignment is not None else PointAlignmentConfig().for_odometry(0.0, 0.0)
+        )
         self.readings = 0
         self._sequence = 0
+        self.bag: Any = None
+        if rosbag is not None:
+            from sonar_env.integrations.ros2 import SonarBag
+
+            self.bag = SonarBag(rosbag, height=self.height)
+        self._forget_estimate()
         self._restart(None)
 
     # ------------------------------------------------------------------ clock
@@ -606,29 +571,70 @@ class MujocoSonar:
         self._triggered = True
 
     def reset(self) -> None:
-        """Forget the map and any capture in flight; the next update starts afresh."""
+        """Forget the map, the estimate's correction and any capture in flight."""
         self.map.reset()
+        self._forget_estimate()
         self._restart(None)
+
+    @property
+    def odom_correction(self) -> Pose:
+        """The ``world -> odom`` transform: what alignment has corrected the odometry by."""
+        return self._correction
+
+    def close(self) -> None:
+        """Finish the ROS 2 bag (``rosbag=``), if any; the sensor keeps working without."""
+        if self.bag is not None:
+            self.bag.close()
+            self.bag = None
+
+    def __enter__(self) -> MujocoSonar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _forget_estimate(self) -> None:
+        self._correction = Pose()
+        # World points of the detections fused so far, at their estimates: what alignment
+        # lays each new reading over.
+        self._points = np.zeros((0, 2))
 
     def _restart(self, start: float | None) -> None:
         self._cycle_start = start
         self._shot_times: list[float] = []
         self._shot_poses: list[Pose] = []
+        self._shot_odometry: list[Pose] = []
+        self._last_odometry: Pose | None = None
         self._shot_scenes: list[tuple[list[Cylinder], list[Wall], list[Any]]] = []
         self._pending: list[MujocoReading] = []
         self._last: tuple[float, Pose] | None = None
         self._triggered = False
 
-    def update(self, data: Any) -> MujocoReading | None:
+    def update(self, data: Any, odometry: Pose | None = None) -> MujocoReading | None:
         """Advance the sensor to ``data.time``; call it after every physics step.
 
         Time going backwards (``mj_resetData``) drops the capture in flight and starts a
         new one; the map is kept (call :meth:`reset` to clear it).
 
+        Args:
+            data: The ``MjData`` after the step.
+            odometry: The robot's odometry pose of the bar (the site) now, in the odometry
+                frame; each shot takes it interpolated as the true pose is. Needed with
+                ``fuse_at="estimate"``; with "truth" it is only reported (the reading's
+                ``odometry``, the bag's ``odom -> sonar_bar``).
+
         Returns:
             The reading that became available since the last call (the latest one, when a
             long step completed several: all are fused), or None.
+
+        Raises:
+            ValueError: If ``fuse_at="estimate"`` and no ``odometry`` is given.
         """
+        if odometry is None and self.fuse_at == "estimate":
+            raise ValueError(
+                "fuse_at='estimate' fuses at the robot's odometry: call "
+                "update(data, odometry=...) with the bar's odometry pose"
+            )
         t = float(data.time)
         pose = site_pose(data, self.site_id)
         if self._last is not None and t < self._last[0]:
@@ -637,6 +643,7 @@ class MujocoSonar:
             self._cycle_start = t
             self._triggered = False
         last = self._last if self._last is not None else (t, pose)
+        last_odometry = self._last_odometry if self._last_odometry is not None else odometry
         while self._cycle_start is not None:
             k = len(self._shot_times)
             if k < self.timing.shots:
@@ -647,6 +654,8 @@ class MujocoSonar:
                 u = 0.0 if t <= t0 else min(max((fire - t0) / (t - t0), 0.0), 1.0)
                 self._shot_times.append(fire)
                 self._shot_poses.append(_interpolate(p0, pose, u))
+                if odometry is not None and last_odometry is not None:
+                    self._shot_odometry.append(_interpolate(last_odometry, odometry, u))
                 self._shot_scenes.append(
                     self._obstacles if self._static else self._read_obstacles(data)
                 )
@@ -659,19 +668,35 @@ class MujocoSonar:
                 sent if self.timing.overlap_reconstruction else sent + self.timing.reconstruction_s
             )
             self._shot_times, self._shot_poses, self._shot_scenes = [], [], []
+            self._shot_odometry = []
             if self.continuous or self._triggered:
                 self._cycle_start = follow
                 self._triggered = False
             else:
                 self._cycle_start = None
         self._last = (t, pose)
+        self._last_odometry = odometry
         out = None
         while self._pending and self._pending[0].stamp <= t:
             out = self._pending.pop(0)
             if self.fuse:
                 self.map.fuse(out.pose, out.detected)
             self.readings += 1
+            if self.bag is not None:
+                self._log(out)
         return out
+
+    def _log(self, reading: MujocoReading) -> None:
+        """A reading, the bar's TF (estimate and truth) and the map, to the bag."""
+        self.bag.reading(
+            reading,
+            self.sensor.sensing_matrix.grid,
+            reading.stamp,
+            odometry=reading.odometry,
+            truth=reading.true_pose,
+        )
+        if self.fuse:
+            self.bag.map(self.map, reading.stamp)
 
     # ---------------------------------------------------------------- physics
     def _read_obstacles(self, data: Any) -> tuple[list[Cylinder], list[Wall], list[Any]]:
@@ -700,6 +725,11 @@ class MujocoSonar:
         echoes = np.stack(rows)
         shot_poses = tuple(self._shot_poses)
         tag = _mean_pose(shot_poses)
+        odometry = (
+            _mean_pose(tuple(self._shot_odometry))
+            if len(self._shot_odometry) == len(shot_poses)
+            else None
+        )
         self._sequence += 1
         acquisition = Acquisition(
             echoes=echoes,
@@ -710,9 +740,14 @@ class MujocoSonar:
             meta={"backend": "mujoco", "sequence": self._sequence},
         )
         r = self.sensor.reconstruct(acquisition, tag)
-        points = tag.to_world(self.sensor.sensing_matrix.grid.centers[r.detected])
+        detections = self.sensor.sensing_matrix.grid.centers[r.detected]
+        fused = tag
+        if self.fuse_at == "estimate":
+            assert odometry is not None  # update() refuses a step without odometry
+            fused = self._estimate(odometry, detections)
+        points = fused.to_world(detections)
         return MujocoReading(
-            r.pose,
+            fused,
             r.image,
             r.detected,
             r.reconstruction,
@@ -721,7 +756,25 @@ class MujocoSonar:
             shot_times=tuple(self._shot_times),
             shot_poses=shot_poses,
             points=points.reshape(-1, 2),
+            true_pose=tag,
+            odometry=odometry,
         )
+
+    def _estimate(self, odometry: Pose, detections: NDArray[np.float64]) -> Pose:
+        """The odometry in the world, corrected by aligning the detections with earlier ones.
+
+        The prior is the last correction applied to this reading's odometry; each reading is
+        one step of the alignment's random walk (``moves=1``), as each is a fresh look at
+        the same world a fraction of a second after the last.
+        """
+        c = self._correction
+        prior = c.compose(odometry.x, odometry.y, odometry.heading)
+        estimate = align_points(prior, detections, self._points, self.alignment, 1)
+        inverse = odometry.inverse()
+        self._correction = estimate.compose(inverse.x, inverse.y, inverse.heading)
+        if len(detections):
+            self._points = np.concatenate([self._points, estimate.to_world(detections)])
+        return estimate
 
     # ------------------------------------------------------------ ground truth
     def truth(self, data: Any) -> NDArray[np.float64]:
