@@ -1,7 +1,7 @@
 """`sonar-env record`: every acquisition of a session on the board, to an HDF5 recording.
 
 ``sonar-env record --port URL --out run.h5 [--motion M] [--poses FILE | --policy P
---episodes N --seed S]``
+--episodes N --seed S] [--rosbag DIR]``
 
 * ``--poses FILE``: a pose grid (JSON list of ``[x, y, heading_deg]``, or one
   ``x,y,heading_deg`` per line); the bar is moved to each and fired ``--repeats`` times.
@@ -14,6 +14,14 @@
 The env is SonarMapping-v0 with ``reward="infogain"`` (:func:`make_env`); each episode starts
 at ``--start``. On the emulator the ground-truth scene is read back (GET_SCENE) and kept in
 the file, and the env scores the episodes against it.
+
+``--rosbag DIR`` also writes the session as a ROS 2 bag (``.[ros2]``,
+:class:`~sonar_env.integrations.ros2.SonarBag`), stamped on the board's capture clock
+(each acquisition's timestamp): every capture, its reconstruction's detections, the bar's
+TF and the map. With ``--policy`` these are the env's (its map, fused at its estimate, the
+odometry as ``odom -> sonar_bar``, the emulated bar's true pose beside them); with
+``--poses`` each capture is reconstructed with the env's H (the model H of the v1 field of
+view, or ``--sensing-matrix``) and fused at its pose into a map around the poses.
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -129,6 +138,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--timeout", type=float, default=2.0, help="board reply timeout, s (default: %(default)s)"
     )
     parser.add_argument(
+        "--rosbag",
+        default=None,
+        help="also write the session as a ROS 2 bag at this new folder, on the board's clock "
+        "(needs .[ros2]; default: none)",
+    )
+    parser.add_argument(
         "--no-progress", action="store_true", help="no progress bar (default: a bar on a terminal)"
     )
 
@@ -144,6 +159,11 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--episodes and --repeats must be positive integers")
     start = parse_pose(args.start)
     poses = load_poses(args.poses) if args.poses else None
+    bag = None
+    if args.rosbag:
+        from sonar_env.integrations.ros2 import SonarBag
+
+        bag = SonarBag(args.rosbag)  # before the board: a bad path fails before any capture
     board = BoardBackend(args.port, timeout=args.timeout)
     try:
         spec = args.motion
@@ -180,43 +200,104 @@ def run(args: argparse.Namespace) -> int:
         )
         backend = RecordingBackend(PositionedBackend(board, motion), writer)
         if poses is not None:
-            _record_poses(backend, poses, args.repeats, not args.no_progress)
+            bagged = None if bag is None else PosesToBag(bag, board, args.sensing_matrix, poses)
+            _record_poses(backend, poses, args.repeats, not args.no_progress, bagged)
         else:
-            _record_policy(backend, args, start, scene)
+            _record_policy(backend, args, start, scene, bag, board.is_emulator)
         count = writer.count
         backend.close()
     except BaseException:
         board.close()
         raise
+    finally:
+        if bag is not None:
+            bag.close()
     print(f"wrote {args.out}: {count} acquisitions")
+    if bag is not None:
+        print(f"wrote {args.rosbag}: a ROS 2 bag of {bag.messages} messages")
     return 0
 
 
-def _record_poses(backend: Any, poses: list[Pose], repeats: int, progress: bool) -> None:
+class PosesToBag:
+    """Reconstructs each capture of a pose grid and writes it, and the map, to a ROS 2 bag.
+
+    Args:
+        bag: The bag (a :class:`~sonar_env.integrations.ros2.SonarBag`).
+        board: The board the captures come from (its emulator flag picks the background).
+        sensing_matrix: A calibration file, or None for the env's model H of the v1 ROI.
+        poses: The grid: the map covers them and 1 m around.
+    """
+
+    def __init__(
+        self, bag: Any, board: AcquisitionBackend, sensing_matrix: str | None, poses: list[Pose]
+    ) -> None:
+        from sonar_env.acoustics import Medium, Rig
+        from sonar_env.integrations.replay_path import area_around
+        from sonar_env.mapping import OccupancyMap
+        from sonar_env.sensor import SonarSensor
+
+        H, background = _sensing(sensing_matrix)
+        if H is None:
+            from sonar_env.sensing import default_sensing_matrix, simulated_background
+            from sonar_env.tasks import V1_ROI
+
+            rig, medium = Rig.paper(), Medium()
+            H = default_sensing_matrix(V1_ROI, rig, medium)
+            # As the env does: the simulated rig's background is the emulator's.
+            if getattr(board, "is_emulator", False):
+                background = simulated_background(rig, medium)
+        self.bag = bag
+        self.sensor = SonarSensor(board, H, background=background)
+        self.map = OccupancyMap(area_around([(p.x, p.y) for p in poses], 1.0), H.grid)
+
+    def write(self, acquisition: Any, commanded: Pose) -> None:
+        """Reconstruct ``acquisition``, fuse it at its pose, write it and the map."""
+        pose = acquisition.pose if acquisition.pose is not None else commanded
+        reading = self.sensor.reconstruct(acquisition, pose)
+        self.map.fuse(pose, reading.detected)
+        self.bag.reading(reading, self.sensor.sensing_matrix.grid, acquisition.timestamp)
+        self.bag.map(self.map, acquisition.timestamp)
+
+
+def _sensing(path: str | None) -> tuple[Any, Any]:
+    """The calibration file's H (in the solver's baseband) and background, or (None, None)."""
+    if not path:
+        return None, None
+    from recon import SensingMatrix
+    from sonar_env.calibration_run import load_background
+    from sonar_env.sensing import BASEBAND_DECIMATION
+
+    raw = SensingMatrix.load(path)
+    H = raw.baseband(BASEBAND_DECIMATION) if raw.representation == "raw" else raw
+    return H, load_background(path)
+
+
+def _record_poses(
+    backend: Any, poses: list[Pose], repeats: int, progress: bool, bag: PosesToBag | None
+) -> None:
     from sonar_env.progress import progress_bar
 
     for i, pose in enumerate(progress_bar(poses, desc="recording", enabled=progress)):
         backend.step = i
         for _ in range(repeats):
-            backend.acquire(pose, None)
+            acquisition = backend.acquire(pose, None)
+            if bag is not None:
+                bag.write(acquisition, pose)
 
 
 def _record_policy(
-    backend: Any, args: argparse.Namespace, start: Pose, scene: Scene | None
+    backend: Any,
+    args: argparse.Namespace,
+    start: Pose,
+    scene: Scene | None,
+    bag: Any = None,
+    emulator: bool = False,
 ) -> None:
     from agents.policies_v1 import load_policy
     from agents.seeding import episode_seeds
-    from sonar_env.calibration_run import load_background
     from sonar_env.progress import progress_bar
 
-    sensing_matrix = background = None
-    if args.sensing_matrix:
-        from recon import SensingMatrix
-        from sonar_env.sensing import BASEBAND_DECIMATION
-
-        raw = SensingMatrix.load(args.sensing_matrix)
-        sensing_matrix = raw.baseband(BASEBAND_DECIMATION) if raw.representation == "raw" else raw
-        background = load_background(args.sensing_matrix)
+    sensing_matrix, background = _sensing(args.sensing_matrix)
     env = make_env(backend, sensing_matrix, background)
     policy = load_policy(args.policy, task="cluster", seed=args.seed)
     # The emulator's scene stays in the file: the env on a board knows no ground truth.
@@ -226,6 +307,7 @@ def _record_policy(
     for episode, ep_seed in enumerate(bar):
         backend.episode, backend.step = episode, 0
         obs, _ = env.reset(seed=ep_seed, options=options)
+        last = _bag_reading(bag, env.unwrapped, None, emulator)
         done, state, first = False, None, True
         while not done:
             action, state = policy.predict(
@@ -234,4 +316,24 @@ def _record_policy(
             first = False
             backend.step += 1
             obs, _, terminated, truncated, _ = env.step(action)
+            last = _bag_reading(bag, env.unwrapped, last, emulator)
             done = terminated or truncated
+
+
+def _bag_reading(bag: Any, env: Any, last: Any, emulator: bool) -> Any:
+    """Write the env's newest reading (if it is new) and its map to ``bag``; return it."""
+    reading = env.last_reading
+    if bag is None or reading is None or reading is last:
+        return reading
+    acquisition = reading.acquisition
+    stamp = acquisition.timestamp if acquisition is not None else time.time()
+    bag.reading(
+        reading,
+        env.roi,
+        stamp,
+        estimate=env.pose,  # after the env's alignment: where the reading was fused
+        odometry=reading.pose,  # the believed pose it was taken at, before alignment
+        truth=env.true_pose if emulator else None,  # a real bar's truth is unknown
+    )
+    bag.map(env.map, stamp)
+    return reading

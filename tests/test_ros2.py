@@ -302,3 +302,41 @@ def test_replay_path_errors_are_one_line_naming_the_bags_topics(tmp_path, capsys
     for topic in ("/odom (nav_msgs/msg/Odometry)", "/tf (tf2_msgs/msg/TFMessage)", "/chatter"):
         assert topic in err
     assert not out.exists()  # nothing written
+
+
+# ---------------------------------------------------------------- sonar-env record --rosbag
+@pytest.mark.parametrize("mode", ["poses", "policy"])
+def test_record_rosbag_is_on_the_boards_clock_and_holds_every_capture(tmp_path, capsys, mode):
+    from sonar_env.board.emulator import BoardEmulator, EmulatedBoard
+    from sonar_env.cli import main
+    from sonar_env.recording import read_recording
+
+    if mode == "poses":
+        grid = tmp_path / "poses.json"
+        grid.write_text(json.dumps([[0.0, 0.0, 0.0], [0.05, 0.0, 10.0], [0.05, 0.05, -10.0]]))
+        what = ["--poses", str(grid)]
+    else:
+        what = ["--policy", "heuristic", "--episodes", "1", "--seed", "3"]
+    emu = BoardEmulator(EmulatedBoard(seed=0))
+    emu.start()
+    try:
+        h5, bag = tmp_path / "run.h5", tmp_path / "bag"
+        args = ["record", "--port", emu.port, "--out", str(h5), "--rosbag", str(bag), *what]
+        code = main([*args, "--no-progress"])
+    finally:
+        emu.stop()
+    assert code == 0, capsys.readouterr().err
+    rec = read_recording(h5)
+    got = _messages(bag)
+    n = len(rec)
+    assert n >= 3
+    assert {topic: len(v) for topic, v in got.items()} == {topic: n for topic in ros2.TOPICS}
+    # Stamped with each capture's board timestamp; the raw capture is the recorded one.
+    stamps = [t * 1e-9 for t, _ in got["/sonar/capture"]]
+    np.testing.assert_allclose(stamps, [r.wall_time_s for r in rec], atol=1e-6)
+    last = got["/sonar/capture"][-1][1]
+    np.testing.assert_array_equal(
+        np.asarray(last.data).reshape(4, 4, 1024), rec[n - 1].echoes.astype(np.float32)
+    )
+    # The emulator's poles (its default scene, 0.6 m ahead) reach the map.
+    assert (got["/map"][-1][1].data > 50).any()

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import math
 from bisect import bisect_right
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -118,12 +119,23 @@ def scene_area(scene: Scene, margin: float) -> WorldGrid:
     Raises:
         ValueError: If the scene has no obstacle, or ``margin`` is negative.
     """
-    if not margin >= 0:
-        raise ValueError(f"--margin must be >= 0 metres, got {margin}")
     pts = [(c.x, c.y) for c in scene.cylinders] + [p for w in scene.walls for p in (w.start, w.end)]
     if not pts:
         raise ValueError("the scene has no obstacle: there is nothing for the sonar to map")
-    arr = np.asarray(pts, dtype=float)
+    return area_around(pts, margin)
+
+
+def area_around(points: Sequence[tuple[float, float]], margin: float) -> WorldGrid:
+    """A map grid over the points' bounding box plus ``margin`` a side, in whole cells.
+
+    Raises:
+        ValueError: If ``margin`` is negative or there are no points.
+    """
+    if not margin >= 0:
+        raise ValueError(f"--margin must be >= 0 metres, got {margin}")
+    if not len(points):
+        raise ValueError("an area around no point")
+    arr = np.asarray(points, dtype=float).reshape(-1, 2)
     lo = arr.min(axis=0) - margin
     nx, ny = (
         max(1, math.ceil(float(s) / MAP_RESOLUTION - 1e-9)) for s in arr.max(axis=0) + margin - lo

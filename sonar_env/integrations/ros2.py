@@ -374,20 +374,23 @@ class SonarBag:
         roi: RoiGrid,
         stamp: float,
         *,
+        estimate: Pose | None = None,
         odometry: Pose | None = None,
         truth: Pose | None = None,
     ) -> None:
         """A reading's TF (at its fused pose), detections and capture.
 
         Args:
-            reading: The reading; its ``pose`` is the estimate, its ``detected`` cells of
-                ``roi`` the detections, its ``acquisition`` (if kept) the capture.
+            reading: The reading; its ``detected`` cells of ``roi`` are the detections, its
+                ``acquisition`` (if kept) the capture.
             roi: The grid of the reading's cells (the sensing matrix's).
             stamp: Seconds on the loop's clock.
+            estimate: The pose the reading was fused at (default: the reading's ``pose``).
             odometry: The bar's odometry pose (see :meth:`tf`).
             truth: The bar's true pose (see :meth:`tf`).
         """
-        self.tf(stamp, reading.pose, odometry=odometry, truth=truth)
+        fused = estimate if estimate is not None else reading.pose
+        self.tf(stamp, fused, odometry=odometry, truth=truth)
         detected = np.asarray(reading.detected, dtype=bool).reshape(-1)
         self.detections(
             stamp,
