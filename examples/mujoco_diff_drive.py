@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -34,7 +34,7 @@ from agents import load_policy
 from sonar_env import Pose, Scene
 from sonar_env.blas import single_thread_blas
 from sonar_env.envs.mujoco_mapping import v1_observation
-from sonar_env.integrations.diff_drive import DiffDrive, diff_drive_mjcf
+from sonar_env.integrations.diff_drive import DiffDrive, DiffDriveConfig, diff_drive_mjcf
 from sonar_env.integrations.mujoco import MujocoSonar, scene_to_mjcf
 from sonar_env.layouts import box_walls
 from sonar_env.mapping import WorldGrid
@@ -80,6 +80,8 @@ class RoomRun:
         odometry: The bar's odometry pose after each action.
         actions: The policy's actions, by name.
         log_messages: Messages written to the MCAP log and to the ROS 2 bag (0 for none).
+        fused_error: Per reading, metres from the pose it was fused at to the bar's true one.
+        odometry_error: Per reading, metres from its odometry pose to the true one.
     """
 
     model: Any
@@ -91,6 +93,8 @@ class RoomRun:
     odometry: list[Pose]
     actions: list[str]
     log_messages: tuple[int, int] = (0, 0)
+    fused_error: list[float] = field(default_factory=list)
+    odometry_error: list[float] = field(default_factory=list)
 
 
 def simulate(
@@ -99,8 +103,12 @@ def simulate(
     mcap: Path | None = None,
     rosbag: Path | None = None,
     fuse_at: Literal["truth", "estimate"] = "truth",
+    gyro: bool = True,
 ) -> RoomRun:
-    """Map the room with a v1 policy, logging to MCAP and a ROS 2 bag if asked."""
+    """Map the room with a v1 policy, logging to MCAP and a ROS 2 bag if asked.
+
+    ``gyro=False`` runs the robot on wheel odometry alone, which drifts by degrees.
+    """
     model, data, scene = build()
     # The v1 field of view, which the v1 policies were trained on (4.4 readings a second).
     sonar = MujocoSonar(
@@ -113,7 +121,7 @@ def simulate(
         fuse_at=fuse_at,
         rosbag=rosbag,
     )
-    robot = DiffDrive(model, data)
+    robot = DiffDrive(model, data, DiffDriveConfig(gyro=gyro))
     policy = load_policy(policy_name, task="room")
     path, odometry = [robot.true_pose(data)], [robot.odometry]
     log = None
@@ -123,9 +131,16 @@ def simulate(
         mcap.parent.mkdir(parents=True, exist_ok=True)
         log = McapLog(mcap)
 
+    fused_error: list[float] = []
+    odometry_error: list[float] = []
+
     def step(d: Any) -> None:
         # The controller has just updated the odometry for this step.
         reading = sonar.update(d, odometry=robot.odometry)
+        if reading is not None and reading.true_pose is not None:
+            t, o = reading.true_pose, reading.odometry
+            fused_error.append(math.hypot(reading.pose.x - t.x, reading.pose.y - t.y))
+            odometry_error.append(math.hypot(o.x - t.x, o.y - t.y) if o is not None else 0.0)
         if reading is not None and log is not None:
             log.reading(reading)
             log.grid(sonar.map, reading.stamp)
@@ -157,7 +172,17 @@ def simulate(
         messages[1] = sonar.bag.messages
         sonar.close()
     return RoomRun(
-        model, data, scene, sonar, robot, path, odometry, actions, (messages[0], messages[1])
+        model,
+        data,
+        scene,
+        sonar,
+        robot,
+        path,
+        odometry,
+        actions,
+        (messages[0], messages[1]),
+        fused_error,
+        odometry_error,
     )
 
 
@@ -168,11 +193,12 @@ def run(
     mcap: Path | None = None,
     rosbag: Path | None = None,
     fuse_at: Literal["truth", "estimate"] = "truth",
+    gyro: bool = True,
 ) -> int:
     """Map the room with a v1 policy; print the score; write the figure (and the logs)."""
     wall = time.perf_counter()
     single_thread_blas()  # small matrices: threaded BLAS only fights for the cores
-    r = simulate(policy_name, max_actions, mcap, rosbag, fuse_at)
+    r = simulate(policy_name, max_actions, mcap, rosbag, fuse_at, gyro)
     score = r.sonar.score(r.data, tolerance=0.03)
     truth = r.robot.true_pose(r.data)
     error = math.hypot(truth.x - r.robot.odometry.x, truth.y - r.robot.odometry.y)
@@ -185,6 +211,11 @@ def run(
         f"{len(r.actions)} actions ({', '.join(r.actions)}); {r.sonar.readings} readings in "
         f"{r.data.time:.1f} s simulated ({time.perf_counter() - wall:.1f} s wall); "
         f"odometry error {100 * error:.1f} cm"
+    )
+    print(
+        f"readings fused {1000 * np.mean(r.fused_error):.1f} mm from the bar's true pose on "
+        f"average (max {1000 * np.max(r.fused_error):.1f}); their odometry "
+        f"{1000 * np.mean(r.odometry_error):.1f} mm (max {1000 * np.max(r.odometry_error):.1f})"
     )
     figure(r.model, r.data, r.sonar, r.scene, r.path, r.odometry, out)
     print(f"figure: {out}")
@@ -349,6 +380,12 @@ def main() -> int:
         "alignment (default truth)",
     )
     parser.add_argument(
+        "--wheels-only",
+        action="store_true",
+        help="odometry from the wheels alone, no gyro: it drifts by degrees (default: "
+        "wheels and gyro)",
+    )
+    parser.add_argument(
         "--compare",
         type=int,
         default=0,
@@ -366,7 +403,15 @@ def main() -> int:
         raise SystemExit("sonar-env: error: --actions must be >= 1 and --compare >= 0")
     if args.compare:
         return compare(args.policy, args.task, args.split, args.compare, args.seed)
-    return run(args.policy, args.actions, args.out, args.mcap, args.rosbag, args.fuse_at)
+    return run(
+        args.policy,
+        args.actions,
+        args.out,
+        args.mcap,
+        args.rosbag,
+        args.fuse_at,
+        not args.wheels_only,
+    )
 
 
 if __name__ == "__main__":

@@ -13,7 +13,10 @@ moving robot smears its capture as the real one does::
         reading = sonar.update(data)  # a MujocoReading when an acquisition completes
         if reading is not None:
             print(reading.stamp, reading.points)  # world-frame detections
-    grid = sonar.map.to_occupancy_grid()  # nav_msgs/OccupancyGrid fields
+    grid = sonar.map.to_occupancy_grid()  # nav_msgs/msg/OccupancyGrid, nested
+
+``MujocoSonar(..., rosbag="run_bag")`` also writes a ROS 2 bag (the ``.[ros2]`` extra);
+``fuse_at="estimate"`` fuses at the odometry given to ``update`` instead of the truth.
 
 Needs the ``mujoco`` package: ``pip install "sonar-env[mujoco]"``.
 """
