@@ -159,13 +159,17 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--episodes and --repeats must be positive integers")
     start = parse_pose(args.start)
     poses = load_poses(args.poses) if args.poses else None
+    if args.rosbag and Path(args.rosbag).exists():
+        # Checked before the board is opened; the bag itself is made once it answers, so a
+        # board that fails leaves no empty bag behind.
+        raise ValueError(f"--rosbag {args.rosbag} exists: a ROS 2 bag is written to a new folder")
     bag = None
-    if args.rosbag:
-        from sonar_env.integrations.ros2 import SonarBag
-
-        bag = SonarBag(args.rosbag)  # before the board: a bad path fails before any capture
     board = BoardBackend(args.port, timeout=args.timeout)
     try:
+        if args.rosbag:
+            from sonar_env.integrations.ros2 import SonarBag
+
+            bag = SonarBag(args.rosbag)
         spec = args.motion
         if spec == "auto":
             spec = "sim" if board.is_emulator else "operator"

@@ -340,3 +340,12 @@ def test_record_rosbag_is_on_the_boards_clock_and_holds_every_capture(tmp_path, 
     )
     # The emulator's poles (its default scene, 0.6 m ahead) reach the map.
     assert (got["/map"][-1][1].data > 50).any()
+
+
+def test_replay_path_refuses_what_is_not_a_bag_in_one_line(tmp_path, capsys):
+    _, scene = _robot_bag(tmp_path)
+    for bag in (tmp_path / "nothere", scene):
+        args = ["--bag", str(bag), "--odom-topic", "/odom", "--scene", str(scene)]
+        code, _, err = _cli([*args, "--out", str(tmp_path / "out")], capsys)
+        assert code == 2 and len(err.strip().splitlines()) == 1
+        assert "is not a ROS 2 bag that rosbags reads" in err

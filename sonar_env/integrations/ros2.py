@@ -43,7 +43,8 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -58,7 +59,7 @@ from sonar_env.mapping import OccupancyMap, ros_time
 from sonar_env.sensor import Reading
 
 try:
-    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
     from rosbags.typesys.store import Typestore
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
@@ -427,9 +428,27 @@ class BagTopicError(ValueError):
 
 
 def bag_topics(path: str | os.PathLike[str]) -> dict[str, str]:
-    """``{topic: message type}`` of a ROS 2 bag."""
-    with Reader(Path(path)) as reader:
+    """``{topic: message type}`` of a ROS 2 bag.
+
+    Raises:
+        BagTopicError: If ``path`` is not a bag rosbags can read.
+    """
+    with _open(Path(path)) as reader:
         return {c.topic: c.msgtype for c in reader.connections}
+
+
+@contextmanager
+def _open(bag: Path) -> Iterator[Reader]:
+    """The bag's reader, open; one that will not open is the user's error, in one line."""
+    try:
+        reader = Reader(bag)
+        reader.open()
+    except (ReaderError, OSError) as exc:
+        raise BagTopicError(f"{bag} is not a ROS 2 bag that rosbags reads: {exc}") from None
+    try:
+        yield reader
+    finally:
+        reader.close()
 
 
 def _listing(topics: Mapping[str, str]) -> str:
@@ -458,7 +477,7 @@ def read_path(
             no message; each message names the bag's topics.
     """
     bag = Path(path)
-    with Reader(bag) as reader:
+    with _open(bag) as reader:
         topics = {c.topic: c.msgtype for c in reader.connections}
         if topic not in topics:
             raise BagTopicError(f"{bag} has no topic {topic}; its topics: {_listing(topics)}")
