@@ -284,8 +284,9 @@ class OccupancyMap:
             {"x", "y", "z"}, "orientation": {"x", "y", "z", "w"}}}, "data"}``: resolution
             in m/cell, width and height in cells, data an int8 array of ``width * height``.
             The flat keys of earlier versions (``frame_id``, ``stamp`` in float seconds,
-            ``resolution``, ``width``, ``height``, ``origin``) still read, with a
-            DeprecationWarning, for this version only.
+            ``resolution``, ``width``, ``height``, ``origin``) are still there, reading
+            them warns (DeprecationWarning), for this version only
+            (:class:`OccupancyGrid`).
         """
         ny, nx = self.world.shape
         percent = np.rint(100.0 * self.probability).astype(np.int8)
@@ -328,43 +329,51 @@ def ros_time(seconds: float) -> dict[str, int]:
 class OccupancyGrid(dict[str, Any]):
     """A ``nav_msgs/msg/OccupancyGrid`` as nested dicts (``header``, ``info``, ``data``).
 
-    The flat keys of the earlier ``to_occupancy_grid()`` (``frame_id``, ``stamp``,
-    ``resolution``, ``width``, ``height``, ``origin``) still read through ``[]`` and
-    ``get`` for one version, each with a DeprecationWarning naming its new place; they are
-    not among the keys, so iterating gives the message's fields only.
+    The flat keys of the earlier ``to_occupancy_grid()`` (``frame_id``, ``stamp`` in float
+    seconds, ``resolution``, ``width``, ``height``, ``origin``) are still there for one
+    version, after the message's three fields, so that code which lists or tests the keys
+    keeps working; reading one through ``[]`` or ``get`` gives a DeprecationWarning naming
+    its new place. :attr:`MESSAGE_FIELDS` are the message's own.
 
     Args:
         fields: The message's three fields.
-        stamp: The header's stamp in float seconds (what the flat ``stamp`` key returns).
+        stamp: The header's stamp in float seconds (what the flat ``stamp`` key holds).
     """
 
+    #: The fields of nav_msgs/msg/OccupancyGrid, in the message's order.
+    MESSAGE_FIELDS: ClassVar[tuple[str, ...]] = ("header", "info", "data")
     #: Deprecated flat key -> its place in the message.
     FLAT_KEYS: ClassVar[dict[str, tuple[str, str]]] = {
         "frame_id": ("header", "frame_id"),
+        "stamp": ("header", "stamp"),
         "resolution": ("info", "resolution"),
         "width": ("info", "width"),
         "height": ("info", "height"),
         "origin": ("info", "origin"),
-        "stamp": ("header", "stamp"),
     }
 
     def __init__(self, fields: dict[str, Any], stamp: float = 0.0) -> None:
         super().__init__(fields)
-        self.stamp_seconds = float(stamp)
+        for key, (outer, inner) in self.FLAT_KEYS.items():
+            # The flat stamp was float seconds; the nested one is a Time.
+            super().__setitem__(key, float(stamp) if key == "stamp" else fields[outer][inner])
 
-    def __missing__(self, key: str) -> Any:
-        return self._flat(key, stacklevel=3)
+    def __getitem__(self, key: str) -> Any:
+        if key in self.FLAT_KEYS:
+            self._warn(key, stacklevel=3)
+        return super().__getitem__(key)
 
     def get(self, key: str, default: Any = None) -> Any:
         """``self[key]`` (a deprecated flat key warns), or ``default`` if there is none."""
-        if key in self:
-            return self[key]
-        return self._flat(key, stacklevel=3) if key in self.FLAT_KEYS else default
+        if key in self.FLAT_KEYS:
+            self._warn(key, stacklevel=3)
+        return super().get(key, default)
 
-    def _flat(self, key: str, stacklevel: int) -> Any:
-        """A deprecated flat key's value, warning at the caller's line."""
-        if key not in self.FLAT_KEYS:
-            raise KeyError(key)
+    def message(self) -> dict[str, Any]:
+        """The message's fields alone (:attr:`MESSAGE_FIELDS`), without the flat keys."""
+        return {k: super(OccupancyGrid, self).__getitem__(k) for k in self.MESSAGE_FIELDS}
+
+    def _warn(self, key: str, stacklevel: int) -> None:
         outer, inner = self.FLAT_KEYS[key]
         hint = f"grid[{outer!r}][{inner!r}]" + (
             " (a builtin_interfaces/msg/Time: sec, nanosec)" if key == "stamp" else ""
@@ -375,8 +384,6 @@ class OccupancyGrid(dict[str, Any]):
             DeprecationWarning,
             stacklevel=stacklevel,
         )
-        # The flat stamp was float seconds; the nested one is a Time.
-        return self.stamp_seconds if key == "stamp" else self[outer][inner]
 
 
 @dataclass(frozen=True)

@@ -48,7 +48,8 @@ def test_grid_nests_as_the_ros2_message_field_for_field_and_serialises():
     m = OccupancyMap(WorldGrid(1.0, 0.5, 0.25, (0.5, -0.25)), RoiGrid(2, 2, 0.25, (0.5, 0.0)))
     m.fuse(Pose(), np.array([True, False, False, False]))
     grid = m.to_occupancy_grid(stamp=2.25)
-    assert list(grid) == fields("nav_msgs/msg/OccupancyGrid")
+    assert list(grid.message()) == fields("nav_msgs/msg/OccupancyGrid")
+    assert list(grid)[:3] == fields("nav_msgs/msg/OccupancyGrid")  # the flat keys follow
     assert list(grid["header"]) == fields("std_msgs/msg/Header")
     assert list(grid["header"]["stamp"]) == fields("builtin_interfaces/msg/Time")
     assert list(grid["info"]) == fields("nav_msgs/msg/MapMetaData")

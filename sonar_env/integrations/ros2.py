@@ -94,7 +94,7 @@ def message(msgtype: str, value: Mapping[str, Any]) -> Any:
 
     Fields of a nested message are dicts; arrays of numbers become numpy arrays of the
     field's type (what ``rosbags`` serialises). ``message("nav_msgs/msg/OccupancyGrid",
-    occupancy_map.to_occupancy_grid())`` is the map's message.
+    occupancy_map.to_occupancy_grid().message())`` is the map's message.
 
     Raises:
         ValueError: If a field of the type is missing from ``value`` or ``value`` has one
@@ -159,7 +159,8 @@ def quaternion_yaw(q: Any) -> float:
 
 def occupancy_grid_msg(occupancy_map: OccupancyMap, stamp: float, frame_id: str = "world") -> Any:
     """The map as a ``nav_msgs/msg/OccupancyGrid`` (:meth:`OccupancyMap.to_occupancy_grid`)."""
-    return message("nav_msgs/msg/OccupancyGrid", occupancy_map.to_occupancy_grid(frame_id, stamp))
+    grid = occupancy_map.to_occupancy_grid(frame_id, stamp)
+    return message("nav_msgs/msg/OccupancyGrid", grid.message())
 
 
 def point_cloud_msg(
