@@ -31,7 +31,8 @@ class SensorTiming:
     capture as soon as the transfer ends and reconstructs while the board listens
     (``overlap_reconstruction``), so the wire sets the rate (BRIEF section 6).
 
-    At the defaults and the default ROI (:data:`DEFAULT_ROI`) the gated window is samples
+    At the defaults and the MuJoCo sensor's default ROI
+    (:data:`sonar_env.integrations.mujoco.DEFAULT_ROI`) the gated window is samples
     560-903 of each channel: 16 x 344 int16 = 11.0 kB, 0.119 s at 921,600 baud; with the
     20.5 ms of listening a capture completes every 0.140 s (7.1 per second), each reading 5 ms
     after its transfer. The v1 ROI's gate (samples 424-1023) takes 0.208 s (4.4 per second);
