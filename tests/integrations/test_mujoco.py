@@ -52,10 +52,36 @@ def test_occupancy_grid_matches_a_hand_made_layout():
     expected = np.array([u, u, u, 100, u, 50, u, u, 0, u, u, u], dtype=np.int8)
     np.testing.assert_array_equal(grid["data"], expected)
     assert grid["data"].dtype == np.int8
-    assert (grid["width"], grid["height"], grid["resolution"]) == (4, 3, 0.5)
-    assert grid["origin"]["position"] == {"x": 1.0, "y": 2.0, "z": 0.0}
-    assert grid["origin"]["orientation"]["w"] == 1.0
-    assert (grid["frame_id"], grid["stamp"]) == ("odom", 1.5)
+    info = grid["info"]
+    assert (info["width"], info["height"], info["resolution"]) == (4, 3, 0.5)
+    assert info["origin"]["position"] == {"x": 1.0, "y": 2.0, "z": 0.0}
+    assert info["origin"]["orientation"]["w"] == 1.0
+    assert grid["header"] == {"stamp": {"sec": 1, "nanosec": 500_000_000}, "frame_id": "odom"}
+    assert info["map_load_time"] == grid["header"]["stamp"]
+
+
+def test_occupancy_grid_flat_keys_still_read_with_a_deprecation_warning():
+    m = OccupancyMap(WorldGrid(2.0, 1.5, 0.5, (1.0, 2.0)), RoiGrid(2, 2, 0.5, (1.0, 0.0)))
+    grid = m.to_occupancy_grid(frame_id="odom", stamp=1.5)
+    old = {
+        "frame_id": "odom",
+        "stamp": 1.5,  # float seconds, as the flat grid had it
+        "resolution": 0.5,
+        "width": 4,
+        "height": 3,
+        "origin": grid["info"]["origin"],
+    }
+    for key, value in old.items():
+        with pytest.warns(DeprecationWarning, match=rf"\['{key}'\] is deprecated"):
+            assert grid[key] == value
+        with pytest.warns(DeprecationWarning):
+            assert grid.get(key) == value
+        assert key in grid  # still listed, after the message's fields
+    assert list(grid)[:3] == ["header", "info", "data"]
+    assert list(grid.message()) == ["header", "info", "data"]
+    assert grid.get("nope", 7) == 7
+    with pytest.raises(KeyError):
+        grid["nope"]
 
 
 def test_occupancy_grid_cell_of_a_fused_pole_is_where_ros_puts_it():
@@ -66,10 +92,11 @@ def test_occupancy_grid_cell_of_a_fused_pole_is_where_ros_puts_it():
     for _ in range(3):
         m.fuse(pose, detected)
     grid = m.to_occupancy_grid()
+    info = grid["info"]
     k = int(np.argmax(grid["data"]))
-    ix, iy = k % grid["width"], k // grid["width"]
-    x = grid["origin"]["position"]["x"] + (ix + 0.5) * grid["resolution"]
-    y = grid["origin"]["position"]["y"] + (iy + 0.5) * grid["resolution"]
+    ix, iy = k % info["width"], k // info["width"]
+    x = info["origin"]["position"]["x"] + (ix + 0.5) * info["resolution"]
+    y = info["origin"]["position"]["y"] + (iy + 0.5) * info["resolution"]
     assert math.hypot(x - 0.7, y - 0.3) < 0.025
     assert grid["data"][k] == round(100 / (1 + math.exp(-3.0)))
 
@@ -372,3 +399,85 @@ def test_roi_picks_the_field_of_view_and_conflicts_with_a_given_matrix():
     H = default_sensing_matrix(V1_ROI, sonar.rig, sonar.medium)
     with pytest.raises(ValueError, match="not both"):
         MujocoSonar(model, data, sensing_matrix=H, roi=V1_ROI)
+
+
+def _run_static(sonar, model, data, seconds, odometry=None):
+    """Step a static bar for ``seconds``; ``odometry(truth, t)`` gives update's odometry."""
+    mujoco = _mujoco()
+    from sonar_env.integrations.mujoco import site_pose
+
+    readings = []
+    for _ in range(int(seconds / model.opt.timestep)):
+        mujoco.mj_step(model, data)
+        truth = site_pose(data, sonar.site_id)
+        odo = None if odometry is None else odometry(truth, float(data.time))
+        r = sonar.update(data, odometry=odo)
+        if r is not None:
+            readings.append(r)
+    return readings
+
+
+def test_fuse_at_truth_is_the_default_and_odometry_only_reports():
+    mujoco = _mujoco()
+    from sonar_env.integrations.mujoco import MujocoSonar
+
+    model = mujoco.MjModel.from_xml_string(_bar_xml(POLES, mocap=True))
+    plain = MujocoSonar(model, mujoco.MjData(model))
+    told = MujocoSonar(model, mujoco.MjData(model))
+    assert plain.fuse_at == "truth"
+    a = _run_static(plain, model, mujoco.MjData(model), 0.5)
+    drift = Pose(0.01, -0.01, 0.02)
+    b = _run_static(told, model, mujoco.MjData(model), 0.5, lambda p, t: drift)
+    np.testing.assert_array_equal(plain.map.log_odds, told.map.log_odds)
+    for ra, rb in zip(a, b, strict=True):
+        assert ra.pose == rb.pose == ra.true_pose and ra.odometry is None
+        assert rb.odometry is not None
+        assert rb.odometry.as_array() == pytest.approx(drift.as_array())
+
+
+def test_fuse_at_estimate_corrects_a_jump_of_the_odometry_and_keeps_the_correction():
+    mujoco = _mujoco()
+    from sonar_env.integrations.mujoco import MujocoSonar
+
+    model = mujoco.MjModel.from_xml_string(_bar_xml(POLES, mocap=True))
+    data = mujoco.MjData(model)
+    with pytest.raises(ValueError, match="'truth' or 'estimate'"):
+        MujocoSonar(model, data, fuse_at="odometry")  # type: ignore[arg-type]
+    sonar = MujocoSonar(model, data, fuse_at="estimate")
+    with pytest.raises(ValueError, match=r"update\(data, odometry=\.\.\.\)"):
+        sonar.update(data)
+    # Exact odometry for a second, then a slip of 4 mm, -2 mm and 0.6 degrees.
+    slip = Pose(0.004, -0.002, math.radians(0.6))
+
+    def odometry(truth: Pose, t: float) -> Pose:
+        return truth if t < 1.0 else slip.compose(truth.x, truth.y, truth.heading)
+
+    readings = _run_static(sonar, model, data, 2.0, odometry)
+    before = [r for r in readings if r.shot_times[-1] < 1.0]
+    after = [r for r in readings if r.shot_times[0] >= 1.0]  # the one astride left out
+    assert len(before) >= 6 and len(after) >= 5
+    for r in before:  # nothing to correct: the estimate is the odometry, the truth
+        assert r.pose.as_array() == pytest.approx(r.true_pose.as_array(), abs=1e-12)
+
+    def error(p: Pose, truth: Pose) -> tuple[float, float]:
+        return math.hypot(p.x - truth.x, p.y - truth.y), abs(p.heading - truth.heading)
+
+    for r in after:
+        moved, turned = error(r.pose, r.true_pose)
+        odo_moved, odo_turned = error(r.odometry, r.true_pose)
+        assert moved < 0.8 * odo_moved and turned < 0.5 * odo_turned
+        # Fused where it is believed: the reading's world points are at the estimate.
+        np.testing.assert_allclose(
+            r.points, r.pose.to_world(sonar.sensor.sensing_matrix.grid.centers[r.detected])
+        )
+    # The correction is the world -> odom transform, kept from reading to reading.
+    c = sonar.odom_correction
+    np.testing.assert_allclose(
+        c.compose(
+            after[-1].odometry.x, after[-1].odometry.y, after[-1].odometry.heading
+        ).as_array(),
+        after[-1].pose.as_array(),
+        atol=1e-12,
+    )
+    score = sonar.score(data, tolerance=0.03)
+    assert score.resolved.all() and score.false_positives == 0
