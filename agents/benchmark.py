@@ -45,13 +45,19 @@ def run_jobs(
     jobs: list[tuple[str, str, list[int]]],
     env_kwargs: dict[str, Any],
     ray_address: str | None,
+    trusted: bool = False,
 ) -> list[list[EpisodeV1]]:
-    """Run (task, policy, seeds) jobs here, or as Ray tasks on the cluster at ``ray_address``."""
+    """Run (task, policy, seeds) jobs here, or as Ray tasks on the cluster at ``ray_address``.
+
+    ``trusted`` allows stable-baselines3 ``.zip`` policies (``--trust-policy``).
+    """
     if ray_address is None:
-        return [run_episodes_v1(p, t, s, env_kwargs=env_kwargs) for t, p, s in jobs]
+        return [
+            run_episodes_v1(p, t, s, env_kwargs=env_kwargs, trusted=trusted) for t, p, s in jobs
+        ]
     from agents.distributed import ray_map
 
-    return ray_map(jobs, env_kwargs, ray_address)
+    return ray_map(jobs, env_kwargs, ray_address, trusted=trusted)
 
 
 def benchmark(
@@ -61,8 +67,12 @@ def benchmark(
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
     ray_address: str | None = None,
+    trusted: bool = False,
 ) -> dict[str, Any]:
-    """Run the benchmark; the JSON-ready results (``results[task][policy]``)."""
+    """Run the benchmark; the JSON-ready results (``results[task][policy]``).
+
+    ``trusted`` allows stable-baselines3 ``.zip`` policies (``--trust-policy``).
+    """
     import sonar_env
     from agents.policies_v1 import POLICY_NAMES
 
@@ -72,16 +82,24 @@ def benchmark(
     if unknown:
         raise ValueError(f"--tasks: unknown {unknown}; known: {', '.join(sorted(sonar_env.TASKS))}")
     known = (*POLICY_NAMES, "expert")
-    bad = [p for p in policies if p not in known and not p.endswith(".zip")]
+    files = (".zip", ".policy.json", ".safetensors")
+    bad = [p for p in policies if p not in known and not p.endswith(files)]
     if bad:
-        raise ValueError(f"--policies: unknown {bad}; known: {', '.join(known)} or a .zip")
+        raise ValueError(
+            f"--policies: unknown {bad}; known: {', '.join(known)} or a policy file "
+            f"({', '.join(files)})"
+        )
+    if not trusted and any(p.endswith(".zip") for p in policies):
+        from agents.policy_files import untrusted_zip_error
+
+        raise untrusted_zip_error(Path(next(p for p in policies if p.endswith(".zip"))))
     kwargs = env_kwargs or {}
     seeds = {t: episode_seeds(seed + i, episodes) for i, t in enumerate(TASK_NAMES) if t in tasks}
     for t in tasks:
         seeds.setdefault(t, episode_seeds(seed + 1000, episodes))
     jobs = [(t, p, c) for t in tasks for p in policies for c in _chunks(seeds[t], CHUNK)]
     started = time.time()
-    done = run_jobs(jobs, kwargs, ray_address)
+    done = run_jobs(jobs, kwargs, ray_address, trusted=trusted)
     per: dict[str, dict[str, list[EpisodeV1]]] = {t: {p: [] for p in policies} for t in tasks}
     for (t, p, _), eps in zip(jobs, done, strict=True):
         per[t][p].extend(eps)
@@ -195,8 +213,13 @@ def plot_exact_vs_moves(out: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -> None:
-    """One test episode of ``policy`` on ``task``: the map after each step (up to ``frames``)."""
+def plot_strip(
+    task: str, policy: str, seed: int, path: Path, frames: int = 6, trusted: bool = False
+) -> None:
+    """One test episode of ``policy`` on ``task``: the map after each step (up to ``frames``).
+
+    ``trusted`` allows a stable-baselines3 ``.zip`` policy (``--trust-policy``).
+    """
     import gymnasium as gym
     import matplotlib
 
@@ -208,7 +231,7 @@ def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -
     from sonar_env.envs.rendering_v1 import draw_axes
     from sonar_env.robot import ActionV1
 
-    pol = load_policy(policy, task=task)
+    pol = load_policy(policy, task=task, trusted=trusted)
     env = gym.make(ENV_ID_V1, task=task, split="test")
     obs, info = env.reset(seed=seed)
     u: Any = env.unwrapped
@@ -298,8 +321,13 @@ def plot_learning_curves(out: dict[str, Any], path: Path) -> bool:
     return True
 
 
-def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> list[Path]:
-    """Leaderboard and figures into ``directory``; the paths written."""
+def write_report(
+    out: dict[str, Any], directory: Path, strips: bool = True, trusted: bool = False
+) -> list[Path]:
+    """Leaderboard and figures into ``directory``; the paths written.
+
+    ``trusted`` allows stable-baselines3 ``.zip`` policies in the strips (``--trust-policy``).
+    """
     directory.mkdir(parents=True, exist_ok=True)
     written = [
         directory / "leaderboard.md",
@@ -323,7 +351,7 @@ def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> l
             eps = out["per_episode"][task][best]
             seed = next((e["seed"] for e in eps if e["exact_map"]), eps[0]["seed"])
             path = directory / f"strip_{task}.png"
-            plot_strip(task, best, seed, path)
+            plot_strip(task, best, seed, path, trusted=trusted)
             written.append(path)
     return written
 
@@ -365,6 +393,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-strips", action="store_true", help="skip the episode strips (default: drawn)"
     )
+    from agents.policy_files import add_trust_argument
+
+    add_trust_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -372,12 +403,14 @@ def run(args: argparse.Namespace) -> int:
     single_thread_blas()
     tasks = [t for t in args.tasks.split(",") if t]
     policies = [p for p in args.policies.split(",") if p]
-    out = benchmark(tasks, policies, args.episodes, args.seed, ray_address=args.ray)
+    out = benchmark(
+        tasks, policies, args.episodes, args.seed, ray_address=args.ray, trusted=args.trust_policy
+    )
     out["command"] = " ".join(["sonar-env", *sys.argv[1:]]) if sys.argv else None
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2))
     directory = args.out or args.json.parent / "benchmark"
-    write_report(out, directory, strips=not args.no_strips)
+    write_report(out, directory, strips=not args.no_strips, trusted=args.trust_policy)
     print(leaderboard(out))
     print(f"results in {args.json}; leaderboard and figures in {directory}/")
     return 0

@@ -18,6 +18,7 @@ import numpy as np
 
 from agents.baselines import BASELINES
 from agents.evaluate import evaluate, make_policy
+from agents.policy_files import add_trust_argument
 from sonar_env.blas import single_thread_blas
 
 COLUMNS = ["shadowed_resolved_rate", "exact_map_rate", "f1", "fp_per_episode", "moves_mean"]
@@ -82,8 +83,13 @@ def plot_learning_curve(run_dir: Path, path: Path) -> bool:
     return True
 
 
-def episode_strip(policy: str, seed: int, path: Path, max_frames: int = 6) -> None:
-    """Frames of one held-out episode, side by side, with the action taken under each."""
+def episode_strip(
+    policy: str, seed: int, path: Path, max_frames: int = 6, trusted: bool = False
+) -> None:
+    """Frames of one held-out episode, side by side, with the action taken under each.
+
+    ``trusted`` allows a stable-baselines3 ``.zip`` policy (``--trust-policy``).
+    """
     import gymnasium as gym
     import matplotlib
 
@@ -96,7 +102,7 @@ def episode_strip(policy: str, seed: int, path: Path, max_frames: int = 6) -> No
 
     register_envs()
     env = gym.make(ENV_ID, render_mode="rgb_array")
-    pol = make_policy(policy)
+    pol = make_policy(policy, trusted=trusted)
     ep_seed = episode_seeds(seed, 1)[0]
     obs, info = env.reset(seed=ep_seed)
     pol.reset(env.unwrapped, np.random.default_rng(ep_seed))  # type: ignore[arg-type]
@@ -129,17 +135,25 @@ def episode_strip(policy: str, seed: int, path: Path, max_frames: int = 6) -> No
 
 
 def compare(
-    policies: list[str], episodes: int, seed: int, out: Path, run_dir: Path | None = None
+    policies: list[str],
+    episodes: int,
+    seed: int,
+    out: Path,
+    run_dir: Path | None = None,
+    trusted: bool = False,
 ) -> dict[str, Any]:
-    """Evaluate each policy, write the table and the plots, return the results."""
+    """Evaluate each policy, write the table and the plots, return the results.
+
+    ``trusted`` allows stable-baselines3 ``.zip`` policies (``--trust-policy``).
+    """
     if not policies:
         raise ValueError(
             "--policies is empty: name at least one (static, random, heuristic, nbv, ppo or a path)"
         )
     for p in policies:
-        make_policy(p)  # fail on a bad name before hours of evaluation, not after
+        make_policy(p, trusted=trusted)  # fail on a bad name before hours of evaluation, not after
     out.mkdir(parents=True, exist_ok=True)
-    results = {p: evaluate(p, episodes, seed) for p in policies}
+    results = {p: evaluate(p, episodes, seed, trusted=trusted) for p in policies}
     for r in results.values():
         r.pop("per_episode", None)
     (out / "comparison.json").write_text(json.dumps(results, indent=2))
@@ -149,7 +163,9 @@ def compare(
     if run_dir is not None:
         plot_learning_curve(run_dir, out / "learning_curve.png")
     learned = [p for p in policies if p not in BASELINES]
-    episode_strip(learned[0] if learned else policies[-1], seed, out / "episode.png")
+    episode_strip(
+        learned[0] if learned else policies[-1], seed, out / "episode.png", trusted=trusted
+    )
     print(md)
     return results
 
@@ -182,6 +198,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--json", type=Path, help="also write the results here (default: not written)"
     )
+    add_trust_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -193,6 +210,7 @@ def run(args: argparse.Namespace) -> int:
         args.seed,
         args.out,
         args.run,
+        trusted=args.trust_policy,
     )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))

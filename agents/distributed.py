@@ -35,25 +35,29 @@ def connect(address: str, num_cpus: int | None = None) -> Any:
 
 
 def _episodes_job(
-    task: str, policy: str, seeds: list[int], env_kwargs: dict[str, Any]
+    task: str, policy: str, seeds: list[int], env_kwargs: dict[str, Any], trusted: bool
 ) -> list[Any]:
     from agents.rollouts import run_episodes_v1
     from sonar_env.blas import single_thread_blas
 
     single_thread_blas()
-    return run_episodes_v1(policy, task, seeds, env_kwargs=env_kwargs)
+    return run_episodes_v1(policy, task, seeds, env_kwargs=env_kwargs, trusted=trusted)
 
 
 def ray_map(
-    jobs: list[tuple[str, str, list[int]]], env_kwargs: dict[str, Any], address: str
+    jobs: list[tuple[str, str, list[int]]],
+    env_kwargs: dict[str, Any],
+    address: str,
+    trusted: bool = False,
 ) -> list[list[Any]]:
     """Run benchmark jobs (task, policy, seeds) as Ray tasks; results in job order.
 
     Each job is deterministic in its seeds, so the results are those of a local run.
+    ``trusted`` allows stable-baselines3 ``.zip`` policies (``--trust-policy``).
     """
     ray = connect(address)
     remote = ray.remote(num_cpus=1)(_episodes_job)
-    refs = [remote.remote(t, p, s, env_kwargs) for t, p, s in jobs]
+    refs = [remote.remote(t, p, s, env_kwargs, trusted) for t, p, s in jobs]
     return list(ray.get(refs))
 
 

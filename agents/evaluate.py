@@ -20,8 +20,8 @@ from sonar_env.blas import single_thread_blas
 from sonar_env.envs import ENV_ID, register_envs
 from sonar_env.progress import progress_bar
 
-#: The shipped PPO policy (`--policy ppo`).
-SHIPPED_PPO = Path(__file__).parent / "policies" / "ppo_sonar.zip"
+#: The shipped PPO policy (`--policy ppo`): weights and a JSON config, nothing unpickled.
+SHIPPED_PPO = Path(__file__).parent / "policies" / "ppo_sonar.policy.json"
 
 
 @dataclass
@@ -40,14 +40,19 @@ class EpisodeResult:
 
 
 class SB3Policy(Policy):
-    """A trained stable-baselines3 model, acting deterministically."""
+    """A trained stable-baselines3 policy, acting deterministically.
 
-    def __init__(self, path: str | Path) -> None:
-        from agents.models import load_model
+    Args:
+        path: A ``.policy.json`` (:mod:`agents.policy_files`) or an SB3 ``.zip``.
+        trusted: Allow a ``.zip``, which unpickles it (``--trust-policy``).
+    """
+
+    def __init__(self, path: str | Path, trusted: bool = False) -> None:
+        from agents.policies_v1 import load_model_file
 
         self.path = Path(path)
-        self.model = load_model(self.path)
-        self.name = self.path.stem
+        self.model = load_model_file(self.path, trusted=trusted)
+        self.name = self.path.name.removesuffix(".policy.json").removesuffix(self.path.suffix)
 
     def act(self, obs: dict[str, Any]) -> int:
         """The model's deterministic action."""
@@ -55,8 +60,19 @@ class SB3Policy(Policy):
         return int(action)
 
 
-def make_policy(name: str) -> Policy:
-    """A policy by name (static, random, heuristic, nbv, ppo) or by the path of a saved model."""
+def make_policy(name: str, trusted: bool = False) -> Policy:
+    """A policy by name (static, random, heuristic, nbv, ppo) or by the path of a saved model.
+
+    Args:
+        name: The name or path.
+        trusted: Allow an SB3 ``.zip``, which unpickles it (``--trust-policy``).
+
+    Returns:
+        The policy.
+
+    Raises:
+        ValueError: On an unknown name, a missing file, or a zip without ``trusted``.
+    """
     if name in BASELINES:
         return BASELINES[name]()
     path = SHIPPED_PPO if name == "ppo" else Path(name)
@@ -67,7 +83,7 @@ def make_policy(name: str) -> Policy:
             f"--policy {name!r} is neither a baseline ({', '.join(BASELINES)}, ppo) "
             "nor an existing model file"
         )
-    return SB3Policy(path)
+    return SB3Policy(path, trusted=trusted)
 
 
 def run_episodes(
@@ -148,11 +164,15 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
     progress: bool = True,
     reset_options: dict[str, Any] | None = None,
+    trusted: bool = False,
 ) -> dict[str, Any]:
-    """Evaluate ``policy`` and return the JSON-ready summary."""
+    """Evaluate ``policy`` and return the JSON-ready summary.
+
+    ``trusted`` allows a stable-baselines3 ``.zip`` policy (``--trust-policy``).
+    """
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
-    pol = make_policy(policy)
+    pol = make_policy(policy, trusted=trusted)
     results = run_episodes(pol, episodes, seed, env_kwargs, progress, reset_options)
     return {
         "policy": policy,
@@ -199,7 +219,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "in order; run the recorded policy, episodes and seed) (default: %(default)s)",
     )
     from agents.evaluate_v1 import add_v1_arguments
+    from agents.policy_files import add_trust_argument
 
+    add_trust_argument(parser)
     add_v1_arguments(parser)
 
 
@@ -213,6 +235,13 @@ def run(args: argparse.Namespace) -> int:
     env_kwargs: dict[str, Any] = {"difficulty": args.difficulty}
     backend, reset_options = backend_kwargs(args.backend)
     env_kwargs.update(backend)
-    out = evaluate(args.policy, args.episodes, args.seed, env_kwargs, reset_options=reset_options)
+    out = evaluate(
+        args.policy,
+        args.episodes,
+        args.seed,
+        env_kwargs,
+        reset_options=reset_options,
+        trusted=args.trust_policy,
+    )
     report(out, args.json)
     return 0

@@ -53,8 +53,11 @@ def evaluate_v1(
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
     reset_options: dict[str, Any] | None = None,
+    trusted: bool = False,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on ``task``/``split``; the JSON-ready summary.
+
+    ``trusted`` allows a stable-baselines3 ``.zip`` policy (``--trust-policy``).
 
     Raises:
         ValueError: On a bad episode count, task or policy.
@@ -66,7 +69,9 @@ def evaluate_v1(
     if task not in sonar_env.TASKS:
         raise ValueError(f"--task must be one of {sorted(sonar_env.TASKS)}, got {task!r}")
     kwargs = env_kwargs or {}
-    eps = run_episodes_v1(policy, task, episode_seeds(seed, episodes), split, kwargs, reset_options)
+    eps = run_episodes_v1(
+        policy, task, episode_seeds(seed, episodes), split, kwargs, reset_options, trusted
+    )
     return {
         "policy": policy,
         "seed": seed,
@@ -98,7 +103,14 @@ def run_v1(args: argparse.Namespace) -> int:
     backend, reset_options = backend_kwargs(args.backend)
     kwargs.update(backend)
     out = evaluate_v1(
-        args.policy, args.task, args.split, args.episodes, args.seed, kwargs, reset_options
+        args.policy,
+        args.task,
+        args.split,
+        args.episodes,
+        args.seed,
+        kwargs,
+        reset_options,
+        trusted=args.trust_policy,
     )
     report(out, args.json)
     return 0

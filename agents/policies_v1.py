@@ -2,10 +2,16 @@
 
 Every object returned has stable-baselines3's
 ``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``.
-The shipped files live in ``agents/policies/``: ``ppo_<task>.zip`` (PPO on the shadow
-reward), ``ppo_infogain_<task>.zip`` (PPO on the ground-truth-free reward, the board's
-policy), ``openloop.json`` (the best fixed plan per task) and a ``.run.json`` record beside
-each model.
+The shipped files live in ``agents/policies/``: ``ppo_<task>`` (PPO on the shadow
+reward), ``ppo_infogain_<task>`` (PPO on the ground-truth-free reward, the board's
+policy), each a ``.safetensors`` of weights and a ``.policy.json`` that rebuilds the policy
+around them (:mod:`agents.policy_files`: nothing is unpickled), ``openloop.json`` (the best
+fixed plan per task) and a ``.run.json`` record beside each model. The ``.zip`` each was
+converted from stays in the repository (the test that proves the same actions reads it) but
+is not installed with the package.
+
+A stable-baselines3 ``.zip`` of your own loads only with ``trusted=True`` (the command
+line's ``--trust-policy``): SB3 unpickles the zip, so a crafted one runs any code it holds.
 """
 
 from __future__ import annotations
@@ -15,20 +21,49 @@ from pathlib import Path
 from typing import Any
 
 from agents.baselines_v1 import BASELINES_V1, OpenLoopV1
+from agents.policy_files import CONFIG_SUFFIX, load_policy_file, untrusted_zip_error
 
 POLICY_DIR = Path(__file__).parent / "policies"
 OPENLOOP_PLANS = POLICY_DIR / "openloop.json"
 #: The v0 policy, what ``load_policy("ppo")`` gives without a task.
-V0_PPO = POLICY_DIR / "ppo_sonar.zip"
-#: Every name :func:`load_policy` knows (besides a path to a ``.zip``).
+V0_PPO = POLICY_DIR / f"ppo_sonar{CONFIG_SUFFIX}"
+#: Every name :func:`load_policy` knows (besides the path of a policy file).
 POLICY_NAMES = (*BASELINES_V1, "openloop", "ppo", "ppo_infogain")
 
 
 def shipped_model(name: str, task: str | None) -> Path:
-    """The shipped model file of ``"ppo"`` or ``"ppo_infogain"`` for ``task``."""
+    """The shipped policy config (``.policy.json``) of ``"ppo"`` or ``"ppo_infogain"``."""
     if name == "ppo" and task is None:
         return V0_PPO
-    return POLICY_DIR / f"{name}_{task or 'cluster'}.zip"
+    return POLICY_DIR / f"{name}_{task or 'cluster'}{CONFIG_SUFFIX}"
+
+
+def load_model_file(path: Path, trusted: bool = False) -> Any:
+    """A saved policy by path: a ``.policy.json``/``.safetensors``, or an SB3 ``.zip``.
+
+    Args:
+        path: The file.
+        trusted: Load an SB3 ``.zip``, which unpickles it (only a file you trust).
+
+    Returns:
+        The policy, with SB3's ``predict``.
+
+    Raises:
+        ValueError: If the file is missing or of another kind, or a ``.zip`` without
+            ``trusted`` (:class:`agents.policy_files.PolicyFileError`).
+    """
+    if path.suffix == ".zip" and path.exists():
+        if not trusted:
+            raise untrusted_zip_error(path)
+        from agents.models import load_model
+
+        return load_model(path)
+    if (path.name.endswith(CONFIG_SUFFIX) or path.suffix == ".safetensors") and path.exists():
+        return load_policy_file(path)
+    raise ValueError(
+        f"policy {str(path)!r} is neither one of {', '.join(POLICY_NAMES)} nor an existing "
+        f"{CONFIG_SUFFIX}, .safetensors or stable-baselines3 .zip"
+    )
 
 
 def openloop_plan(task: str) -> list[int]:
@@ -46,21 +81,29 @@ def openloop_plan(task: str) -> list[int]:
     return [int(a) for a in plans[task]["plan"]]
 
 
-def load_policy(name_or_path: str | Path, task: str | None = None, seed: int = 0) -> Any:
-    """A policy with SB3's ``predict``, by name or by the path of a saved SB3 model.
+def load_policy(
+    name_or_path: str | Path, task: str | None = None, seed: int = 0, trusted: bool = False
+) -> Any:
+    """A policy with SB3's ``predict``, by name or by the path of a saved model.
 
     Args:
-        name_or_path: static, random, heuristic, nbv, openloop, ppo, ppo_infogain, or a
-            ``.zip`` saved by stable-baselines3.
+        name_or_path: static, random, heuristic, nbv, openloop, ppo, ppo_infogain, a
+            ``.policy.json`` (or its ``.safetensors``) written by :mod:`agents.policy_files`,
+            or a ``.zip`` saved by stable-baselines3 (with ``trusted=True`` only).
         task: The v1 task (cluster, multi, room): picks the shipped model and the open-loop
             plan. ``"ppo"`` without a task is v0's shipped PPO.
         seed: Seed of the random baseline.
+        trusted: Allow an SB3 ``.zip``: loading one unpickles it, which runs any code a
+            crafted file holds (the command line's ``--trust-policy``).
 
     Returns:
-        The policy (a baseline of :mod:`agents.baselines_v1` or an SB3 model).
+        The policy (a baseline of :mod:`agents.baselines_v1`, an SB3 policy, or with
+        ``trusted`` an SB3 model).
 
     Raises:
-        ValueError: If the name is unknown or its file is missing, with what to do instead.
+        ValueError: If the name is unknown or its file is missing, with what to do instead;
+            :class:`agents.policy_files.PolicyFileError` for an SB3 zip without ``trusted``
+            or a malformed policy file.
     """
     name = str(name_or_path)
     if name in BASELINES_V1:
@@ -77,13 +120,5 @@ def load_policy(name_or_path: str | Path, task: str | None = None, seed: int = 0
                 f"with `sonar-env train --env v1 --task {task or 'cluster'}"
                 f"{' --reward infogain' if name == 'ppo_infogain' else ''} --out DIR`"
             )
-    else:
-        path = Path(name)
-        if path.suffix != ".zip" or not path.exists():
-            raise ValueError(
-                f"policy {name!r} is neither one of {', '.join(POLICY_NAMES)} "
-                "nor an existing stable-baselines3 .zip"
-            )
-    from agents.models import load_model
-
-    return load_model(path)
+        return load_policy_file(path)
+    return load_model_file(Path(name), trusted=trusted)

@@ -93,10 +93,12 @@ def run_episodes_v1(
     split: str = "test",
     env_kwargs: dict[str, Any] | None = None,
     reset_options: dict[str, Any] | None = None,
+    trusted: bool = False,
 ) -> list[EpisodeV1]:
     """Play ``policy`` on ``task``'s ``split`` for one episode per reset seed.
 
-    ``reset_options`` go to every ``reset`` (a replay's recorded start pose).
+    ``reset_options`` go to every ``reset`` (a replay's recorded start pose); ``trusted``
+    allows a stable-baselines3 ``.zip`` policy (``--trust-policy``: it is unpickled).
     """
     import gymnasium as gym
 
@@ -119,8 +121,9 @@ def run_episodes_v1(
             )
         expert = PrivilegedExpertV1()
     else:
-        pol = load_policy(policy, task=task)
-        if hasattr(pol, "policy"):  # an SB3 model: one small forward pass per step
+        pol = load_policy(policy, task=task, trusted=trusted)
+        if hasattr(pol, "policy") or hasattr(pol, "features_extractor"):
+            # an SB3 model or policy: one small forward pass per step
             import torch
 
             torch.set_num_threads(1)  # more threads only spin against the env on 2 cores

@@ -208,6 +208,11 @@ def train(
     )
     path = out / "model.zip"
     model.save(path)
+    if algo == "ppo":
+        from agents.policy_files import save_policy
+
+        # model.policy.json + .safetensors: evaluated with no --trust-policy (no unpickling).
+        save_policy(model.policy, out / "model")
     record = {
         "algo": algo,
         "timesteps": timesteps,

@@ -4,9 +4,10 @@ stable-baselines3 PPO on :func:`agents.make_vec_env` (the SB3 adapter of the bat
 optionally warm-started by behaviour cloning of a baseline (``[bc]`` in the config): the
 policy learns the teacher's actions and the value head its discounted returns on
 ``bc.transitions`` steps of the train split, then PPO fine-tunes. Every run writes
-``DIR/model.zip``, ``DIR/run.json`` (config, seeds, wall time, steps, time to target) and
-``DIR/curve.json`` (the training episodes' exact-map and shadowed-resolved rates against
-timesteps, the learning curve).
+``DIR/model.zip`` (SB3's, for ``--init``), ``DIR/model.policy.json`` + ``.safetensors``
+(the same policy, loaded without unpickling by ``--policy``), ``DIR/run.json`` (config,
+seeds, wall time, steps, time to target) and ``DIR/curve.json`` (the training episodes'
+exact-map and shadowed-resolved rates against timesteps, the learning curve).
 """
 
 from __future__ import annotations
@@ -295,6 +296,10 @@ def train_v1(
         model.learn(total_timesteps=timesteps, callback=curve, progress_bar=progress)
     path = out / "model.zip"
     model.save(path)
+    from agents.policy_files import save_policy
+
+    # model.policy.json + .safetensors: evaluated with no --trust-policy (no unpickling).
+    save_policy(model.policy, out / "model")
     record.update(
         {
             "algo": "ppo",

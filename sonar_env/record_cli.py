@@ -105,6 +105,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a policy to run in SonarMapping-v1 (cluster): static, random, heuristic, nbv, "
         "openloop, ppo, ppo_infogain or a model path (this or --poses; no default)",
     )
+    from agents.policy_files import add_trust_argument
+
+    add_trust_argument(parser)
     parser.add_argument(
         "--episodes", type=int, default=1, help="policy episodes (default: %(default)s)"
     )
@@ -218,7 +221,7 @@ def _record_policy(
         sensing_matrix = raw.baseband(BASEBAND_DECIMATION) if raw.representation == "raw" else raw
         background = load_background(args.sensing_matrix)
     env = make_env(backend, sensing_matrix, background)
-    policy = load_policy(args.policy, task="cluster", seed=args.seed)
+    policy = load_policy(args.policy, task="cluster", seed=args.seed, trusted=args.trust_policy)
     # The emulator's scene stays in the file: the env on a board knows no ground truth.
     options: dict[str, Any] = {"pose": start}
     seeds = episode_seeds(args.seed, args.episodes)

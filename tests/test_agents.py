@@ -73,7 +73,7 @@ def test_tiny_training_run_end_to_end(tmp_path):
             [
                 "evaluate",
                 "--policy",
-                str(model),
+                str(out / "model.policy.json"),  # written beside model.zip: no unpickling
                 "--episodes",
                 "2",
                 "--seed",
