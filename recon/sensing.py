@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
+import warnings
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -18,6 +20,12 @@ from recon.analytic import analytic_signal
 from recon.baseband import baseband_unchecked, to_baseband
 from recon.gated import GatedTransform
 from recon.grid import RoiGrid
+from recon.hdf5_checks import (
+    CHECKSUM,
+    UnchecksummedDataWarning,
+    read_checked,
+    row_chunks,
+)
 from recon.retiming import retime_channels, speed_of_sound_dry
 
 Provenance = Literal["model", "simulated-calibration", "measured"]
@@ -32,6 +40,8 @@ _REPRESENTATIONS = ("raw", "analytic", "baseband")
 HDF5_SUFFIXES = (".h5", ".hdf5")
 #: The first eight bytes of every HDF5 file.
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+#: How far an npz's entries may inflate past the file's size before load refuses it.
+NPZ_MAX_EXPANSION = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -302,8 +312,10 @@ class SensingMatrix:
 
         The file is written to a temporary name in the same folder, flushed to disk, then
         renamed over ``path``, so a crash never leaves a half-written calibration. An HDF5
-        file holds the dataset ``H`` and the JSON metadata as the root attribute
-        ``metadata`` (h5py is imported only for it).
+        file holds the dataset ``H`` (uncompressed, with a Fletcher-32 checksum per chunk)
+        and the JSON metadata as the root attribute ``metadata``, its SHA-256 beside it as
+        ``metadata_sha256``, so a flipped bit in either is an error on load (h5py is
+        imported only for it).
 
         Args:
             path: Destination file; its suffix picks the format (``.h5``/``.hdf5``: HDF5,
@@ -339,9 +351,12 @@ class SensingMatrix:
     def _write_hdf5(self, path: str) -> None:
         h5py = _import_h5py()
         with h5py.File(path, "w") as f:
+            text = json.dumps(self.metadata())
             f.attrs["format"] = _FORMAT_NAME
-            f.attrs["metadata"] = json.dumps(self.metadata())
-            f.create_dataset("H", data=self.H)
+            f.attrs["metadata"] = text
+            f.attrs["metadata_sha256"] = _sha256(text)
+            chunks = row_chunks(self.H.shape, self.H.dtype.itemsize)
+            f.create_dataset("H", data=self.H, chunks=chunks, **CHECKSUM)
         with open(path, "rb+") as fh:
             os.fsync(fh.fileno())
 
@@ -392,8 +407,12 @@ class SensingMatrix:
 
         Raises:
             FileNotFoundError: If there is no such file.
-            ValueError: If the file is truncated or corrupt, of another format version, or
-                its H disagrees with its metadata or holds NaN or inf.
+            ValueError: If the file is truncated or corrupt (a failed checksum, a dataset
+                larger than the file stores), of another format version, or its H
+                disagrees with its metadata or holds NaN or inf.
+
+        Warns:
+            UnchecksummedDataWarning: For an HDF5 file written before H was checksummed.
         """
         p = Path(path)
         if not p.exists():
@@ -408,6 +427,7 @@ class SensingMatrix:
                 f"{p} is not a readable sensing-matrix file (truncated or corrupt: not an npz "
                 "archive); re-save it from its source (model, simulation or calibration run)"
             )
+        _check_npz_sizes(p)
         try:
             with np.load(p, allow_pickle=False) as z:
                 names = set(z.files)
@@ -508,12 +528,58 @@ def _read_hdf5(p: Path) -> tuple[NDArray, str]:
             meta_text = f.attrs.get("metadata")
             if meta_text is None:
                 raise ValueError(f"{p}: the HDF5 file has no 'metadata' attribute beside H")
-            H = f["H"][()]
+            if isinstance(meta_text, bytes):
+                meta_text = meta_text.decode()
+            digest = f.attrs.get("metadata_sha256")
+            if digest is None:
+                warnings.warn(
+                    f"{p}: the metadata has no checksum (written before sonar-env "
+                    "checksummed its HDF5 files); re-save the file",
+                    UnchecksummedDataWarning,
+                    stacklevel=3,
+                )
+            elif _text(digest) != _sha256(str(meta_text)):
+                raise ValueError(
+                    f"{p}: the metadata fails its SHA-256 checksum: the file is corrupt; "
+                    "re-save it from its source (model, simulation or calibration run)"
+                )
+            dset = f["H"]
+            if dset.ndim != 2 or dset.dtype.kind not in "fc":
+                raise ValueError(
+                    f"{p}: H is {dset.ndim}-D {dset.dtype}, expected a 2-D float or complex "
+                    "matrix: it was not written by SensingMatrix.save"
+                )
+            H = read_checked(dset, p, "the sensing matrix H")
     except OSError as exc:
         raise ValueError(
             f"{p} is not a readable sensing-matrix file (truncated or corrupt HDF5: {exc}); "
             "re-save it from its source (model, simulation or calibration run)"
         ) from exc
-    if isinstance(meta_text, bytes):
-        meta_text = meta_text.decode()
     return np.asarray(H), str(meta_text)
+
+
+def _check_npz_sizes(p: Path) -> None:
+    """Refuse an npz whose entries inflate far past the file (a deflate bomb)."""
+    size = p.stat().st_size
+    try:
+        with zipfile.ZipFile(p) as z:
+            inflated = sum(info.file_size for info in z.infolist())
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise ValueError(
+            f"{p} is not a readable sensing-matrix file (truncated or corrupt: {exc}); "
+            "re-save it from its source (model, simulation or calibration run)"
+        ) from exc
+    # save() stores entries uncompressed; even a compressed float H shrinks far less.
+    if inflated > NPZ_MAX_EXPANSION * size + (1 << 20):
+        raise ValueError(
+            f"{p}: its entries expand to {inflated:,} bytes from a {size:,}-byte file (more "
+            f"than {NPZ_MAX_EXPANSION}x): not a sensing matrix SensingMatrix.save wrote"
+        )
+
+
+def _sha256(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _text(value: Any) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)

@@ -276,3 +276,103 @@ def test_sensing_matrix_pickles_without_its_cache():
     np.testing.assert_array_equal(t.H, s.H)
     a, b = recon.omp(t, s.H[:, 1], max_atoms=3), recon.omp(s, s.H[:, 1], max_atoms=3)
     np.testing.assert_allclose(a.coef, b.coef)
+
+
+# ---------------------------------------------------------------- integrity (issue 24)
+def _h5_with_h(tmp_path, name="H.h5"):
+    s = _small(np.random.default_rng(8))
+    path = s.save(tmp_path / name)
+    return s, path, bytearray(path.read_bytes())
+
+
+def test_hdf5_bit_flips_inside_h_are_errors(tmp_path):
+    s, _path, raw = _h5_with_h(tmp_path)
+    off = bytes(raw).find(s.H.tobytes()[:64])
+    assert off >= 0, "H is stored uncompressed"
+    for k in range(20):
+        flipped = bytearray(raw)
+        flipped[off + (k * 997) % s.H.nbytes] ^= 1 << (k % 8)
+        q = tmp_path / f"flip{k}.h5"
+        q.write_bytes(bytes(flipped))
+        with pytest.raises(ValueError, match="checksum"):
+            recon.SensingMatrix.load(q)
+
+
+def test_hdf5_bit_flip_in_the_metadata_is_an_error(tmp_path):
+    s, path, raw = _h5_with_h(tmp_path)
+    text = json.dumps(s.metadata()).encode()
+    off = bytes(raw).find(text)
+    assert off >= 0
+    raw[off + text.find(b'"n_samples": ') + len('"n_samples": ')] ^= 0x01  # 64 -> 74
+    path.write_bytes(bytes(raw))
+    with pytest.raises(ValueError, match="SHA-256"):
+        recon.SensingMatrix.load(path)
+
+
+def test_hdf5_written_before_checksums_loads_with_a_warning(tmp_path):
+    import h5py
+
+    s = _small(np.random.default_rng(9))
+    old = tmp_path / "old.h5"
+    with h5py.File(old, "w") as f:  # the layout SensingMatrix.save wrote before issue 24
+        f.attrs["format"] = "sonar-env/sensing-matrix"
+        f.attrs["metadata"] = json.dumps(s.metadata())
+        f.create_dataset("H", data=s.H)
+    with pytest.warns(recon.hdf5_checks.UnchecksummedDataWarning, match="re-save"):
+        t = recon.SensingMatrix.load(old)
+    np.testing.assert_array_equal(t.H, s.H)
+
+
+def test_hdf5_declaring_more_than_it_stores_is_refused_without_allocating(tmp_path):
+    import tracemalloc
+
+    import h5py
+
+    s = _small(np.random.default_rng(10))
+    big = (16384, 16384)  # 2 GiB of float64, unallocated: read back as fill values
+    meta = s.metadata() | {"shape": list(big)}
+    crafted = tmp_path / "crafted.h5"
+    with h5py.File(crafted, "w") as f:
+        f.attrs["format"] = "sonar-env/sensing-matrix"
+        f.attrs["metadata"] = json.dumps(meta)
+        f.create_dataset("H", shape=big, dtype="<f8", chunks=(1024, 1024), fletcher32=True)
+    assert crafted.stat().st_size < 64_000
+    tracemalloc.start()
+    try:
+        with pytest.raises(ValueError, match="declares"):
+            recon.SensingMatrix.load(crafted)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 * 2**20, peak
+
+
+def test_hdf5_h_of_another_kind_is_refused(tmp_path):
+    import h5py
+
+    s = _small(np.random.default_rng(11))
+    p = tmp_path / "text.h5"
+    with h5py.File(p, "w") as f:
+        f.attrs["format"] = "sonar-env/sensing-matrix"
+        f.attrs["metadata"] = json.dumps(s.metadata())
+        f.create_dataset("H", data=np.zeros((3, 4, 5)))
+    with pytest.raises(ValueError, match="2-D"):
+        recon.SensingMatrix.load(p)
+
+
+def test_npz_that_inflates_far_past_its_size_is_refused(tmp_path):
+    s = _small(np.random.default_rng(12))
+    bomb = tmp_path / "bomb.npz"
+    np.savez_compressed(bomb, H=np.zeros((2048, 1024)), metadata=np.array(json.dumps(s.metadata())))
+    assert bomb.stat().st_size < 100_000
+    with pytest.raises(ValueError, match="expand"):
+        recon.SensingMatrix.load(bomb)
+
+
+def test_recon_imports_no_h5py():
+    import subprocess
+    import sys
+
+    code = "import sys, recon, recon.hdf5_checks; print('h5py' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
