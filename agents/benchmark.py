@@ -388,7 +388,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="ADDR",
         help="run on the Ray cluster at ADDR ('auto', 'ray://host:10001', or 'local' for a "
-        "local one) (default: no Ray, this process)",
+        "Ray of this machine on 127.0.0.1 only, with token authentication; a cluster you name "
+        "should use RAY_AUTH_MODE=token, see docs/agents.md) (default: no Ray, this process)",
     )
     parser.add_argument(
         "--no-strips", action="store_true", help="skip the episode strips (default: drawn)"

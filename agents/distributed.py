@@ -1,18 +1,31 @@
 """Past one machine, with Ray: benchmark jobs as Ray tasks, and PPO with RLlib on the v1 env.
 
-Optional: ``pip install -e ".[ray]"``. A cluster is ``ray start --head`` on one machine and
-``ray start --address HEAD:6379`` on the others; then ``--ray auto`` (or ``--ray-address
-auto``) on the head, or ``ray://HEAD:10001`` from elsewhere. ``local`` starts a Ray of
-this machine's cores inside the command.
+Optional: ``pip install -e ".[ray]"``. ``local`` (the default of ``train --algo
+rllib-ppo``) starts a Ray of this machine's cores inside the command that listens on the
+loopback interface only, with Ray's token authentication on and a token made for this
+run: nothing on the network can reach it, and another user of the machine needs the token.
+
+A cluster of several machines is the user's to start and to name: ``ray start --head`` on
+one machine and ``ray start --address HEAD:6379`` on the others, on a private network, with
+``RAY_AUTH_MODE=token`` and one token on every node (docs/agents.md); then ``--ray auto``
+(or ``--ray-address auto``) on the head, or ``ray://HEAD:10001`` from elsewhere. A Ray
+cluster runs any code a client that reaches it sends, which is why none is started open.
 """
 
 from __future__ import annotations
 
+import ipaddress
+import os
+import secrets
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
 INSTALL_HINT = 'Ray is not installed: pip install -e ".[ray]" (or pip install "ray[rllib]")'
+# Ray's switch that makes a node take the loopback address as its own (its default on
+# Windows and macOS); every gRPC server of a node on 127.0.0.1 binds 127.0.0.1 only.
+_LOOPBACK_SWITCH = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 
 
 def _ray() -> Any:
@@ -24,14 +37,76 @@ def _ray() -> Any:
 
 
 def connect(address: str, num_cpus: int | None = None) -> Any:
-    """``ray.init`` for ``address`` (``"local"``: a fresh local Ray); already connected: as is."""
+    """``ray.init`` for ``address``; already connected: as is.
+
+    Args:
+        address: ``"local"``: a fresh Ray on this machine, on the loopback interface only and
+            with token authentication (:func:`start_local`); anything else (``auto``,
+            ``HOST:PORT``, ``ray://HOST:10001``): the cluster the user named. Ray's own
+            ``RAY_ADDRESS`` never turns ``local`` into a remote cluster.
+        num_cpus: CPUs of a local Ray (default: all).
+
+    Returns:
+        The ``ray`` module, connected.
+    """
     ray = _ray()
     if not ray.is_initialized():
         if address == "local":
-            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+            start_local(num_cpus)
         else:
+            if os.environ.get("RAY_AUTH_MODE", "disabled") != "token":
+                warnings.warn(
+                    f"connecting to the Ray cluster at {address} without token authentication "
+                    "(RAY_AUTH_MODE is not 'token'): anyone who reaches its ports can run code "
+                    "on it; see docs/agents.md, 'Ray on a private network'",
+                    stacklevel=2,
+                )
             ray.init(address=address, log_to_driver=False)
     return ray
+
+
+def start_local(num_cpus: int | None = None) -> None:
+    """Start a Ray on this machine that listens on 127.0.0.1 only, with token authentication.
+
+    Every Ray server process (GCS, raylet, workers, agents) binds the loopback interface, so
+    no other machine can connect, and a client on this machine needs the run's token: Ray's
+    ``RAY_AUTH_TOKEN`` if the user set one, else a random one made here (kept in this
+    process's environment, which the Ray processes inherit; nothing is written to disk).
+    No dashboard is started.
+
+    Args:
+        num_cpus: CPUs (default: all).
+
+    Raises:
+        RuntimeError: If Ray still chose a non-loopback address for the node.
+    """
+    os.environ[_LOOPBACK_SWITCH] = "0"
+    os.environ.setdefault("RAY_AUTH_MODE", "token")
+    if os.environ["RAY_AUTH_MODE"] == "token" and not (
+        os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_TOKEN_PATH")
+    ):
+        os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
+    ray = _ray()
+    # Ray reads the switch once, on import: an earlier `import ray` (RLlib, a test) missed it.
+    from ray._private import ray_constants
+
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    # address="local": always a new Ray, never one that RAY_ADDRESS or `ray start` names.
+    ray.init(
+        address="local",
+        num_cpus=num_cpus,
+        include_dashboard=False,
+        log_to_driver=False,
+    )
+    from ray.util import get_node_ip_address
+
+    node_ip = get_node_ip_address()
+    if not ipaddress.ip_address(node_ip).is_loopback:
+        ray.shutdown()
+        raise RuntimeError(
+            f"the local Ray took the address {node_ip}, not the loopback one: it would listen "
+            "on the network; start a cluster yourself (docs/agents.md) and pass --ray ADDR"
+        )
 
 
 def _episodes_job(

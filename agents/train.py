@@ -264,7 +264,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ray-address",
         default=None,
-        help="rllib-ppo: Ray cluster address, e.g. auto (default: a local Ray on this machine)",
+        help="rllib-ppo: Ray cluster address, e.g. auto (default: a local Ray on this machine, "
+        "on 127.0.0.1 only, with token authentication)",
     )
     parser.add_argument(
         "--iterations", type=int, default=10, help="rllib-ppo: training iterations (default: 10)"
