@@ -15,7 +15,13 @@ format version. Layout (format version 1)::
     /meta              variable-length UTF-8 JSON (N,), the acquisition's extras
 
 Each record is written and the file flushed before :meth:`RecordingWriter.append`
-returns, the ``records`` row (with the CRC-32 over the echoes and the row) last. HDF5
+returns, the ``records`` row (with the CRC-32 over the echoes, the row and, in a file whose
+root attribute ``crc_covers_meta`` is 1, the extras' JSON) last. ``echoes`` and
+``records`` also carry HDF5's Fletcher-32 filter (HDF5 allows none on ``meta``'s strings).
+A file written before either (no ``crc_covers_meta``) still loads, with
+:class:`recon.hdf5_checks.UnchecksummedDataWarning`. The reader checks the header against
+the datasets (shape, types, a finite sample rate) and reads no more records than the file
+stores bytes for, so a small file cannot declare a huge one. HDF5
 metadata is aggregated in 64 KiB blocks, so a file cut short (a killed copy, a full disk)
 keeps the metadata of its early records: :func:`read_recording` pads a private copy back
 to its stored length, reads records until the first whose CRC fails, and warns with
@@ -41,6 +47,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from recon.hdf5_checks import CHECKSUM, UnchecksummedDataWarning
 from sonar_env.backends.base import Acquisition, AcquisitionBackend
 from sonar_env.errors import SonarEnvError
 from sonar_env.geometry import Pose
@@ -176,11 +183,14 @@ def _pose(a: NDArray[np.float64]) -> Pose | None:
     return None if not np.all(np.isfinite(a)) else Pose(float(a[0]), float(a[1]), float(a[2]))
 
 
-def _crc(echoes: NDArray[np.int16], row: NDArray[Any]) -> int:
+def _crc(echoes: NDArray[np.int16], row: NDArray[Any], meta_text: bytes | None = None) -> int:
     fields = np.concatenate(
         [np.asarray(row[name], dtype="<f8").ravel() for name in _CHECKED_FIELDS]
     )
-    return zlib.crc32(fields.tobytes(), zlib.crc32(np.asarray(echoes, dtype="<i2").tobytes()))
+    crc = zlib.crc32(fields.tobytes(), zlib.crc32(np.asarray(echoes, dtype="<i2").tobytes()))
+    # The extras' JSON too (files with crc_covers_meta): HDF5 keeps the strings in a heap
+    # that no dataset filter covers.
+    return crc if meta_text is None else zlib.crc32(meta_text, crc)
 
 
 def _import_h5py() -> Any:
@@ -241,21 +251,29 @@ class RecordingWriter:
         f.attrs["meta"] = json.dumps(meta or {})
         f.attrs["n_tx"], f.attrs["n_rx"], f.attrs["n_samples"] = self.shape
         f.attrs["sample_rate"] = self.sample_rate
+        f.attrs["crc_covers_meta"] = 1
         self._echoes = f.create_dataset(
             "echoes",
             shape=(0, *self.shape),
             maxshape=(None, *self.shape),
             chunks=(1, *self.shape),
             dtype="<i2",
+            **CHECKSUM,
         )
         self._records = f.create_dataset(
-            "records", shape=(0,), maxshape=(None,), chunks=(_SMALL_CHUNK,), dtype=RECORD_DTYPE
+            "records",
+            shape=(0,),
+            maxshape=(None,),
+            chunks=(_SMALL_CHUNK,),
+            dtype=RECORD_DTYPE,
+            **CHECKSUM,
         )
         self._meta = f.create_dataset(
             "meta",
             shape=(0,),
             maxshape=(None,),
             chunks=(_SMALL_CHUNK,),
+            # HDF5 refuses filters on variable-length data: the row's CRC-32 covers it.
             dtype=h5py.string_dtype(),
         )
         f.flush()
@@ -315,13 +333,14 @@ class RecordingWriter:
         row["episode"], row["step"] = episode, step
         seq = meta.get("sequence", -1)
         row["sequence"] = int(seq) if isinstance(seq, (int, np.integer)) else -1
-        row["crc32"] = _crc(raw, row)
+        meta_text = json.dumps(meta, default=_json_default)
+        row["crc32"] = _crc(raw, row, meta_text.encode())
         i = self.count
         # Echoes and extras first, the CRC-carrying row last: a row on disk means a record.
         self._echoes.resize(i + 1, axis=0)
         self._echoes[i] = raw
         self._meta.resize(i + 1, axis=0)
-        self._meta[i] = json.dumps(meta, default=_json_default)
+        self._meta[i] = meta_text
         self._records.resize(i + 1, axis=0)
         self._records[i] = row
         self._file.flush()
@@ -445,8 +464,15 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
                     f"{p} is truncated ({size} of {size + short} bytes) before its header: "
                     f"no record can be recovered ({exc2})"
                 ) from exc2
-        with f:
-            recording = _read_open(p, f)
+        try:
+            with f:
+                recording = _read_open(p, f, size + short)
+        except (OSError, KeyError, RuntimeError) as exc:
+            # A header cut or damaged in a way h5py reports only when it is read.
+            raise RecordingError(
+                f"{p} is not a readable recording (its header is cut short or corrupt: "
+                f"{exc}); nothing can be recovered from it"
+            ) from exc
     if short or recording.truncated:
         warnings.warn(
             f"{p} is truncated"
@@ -461,7 +487,55 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
     return recording
 
 
-def _read_open(p: Path, f: Any) -> Recording:
+def _shown(value: Any) -> Any:
+    # 4.0, not np.float64(4.0), in a message.
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _positive_int(p: Path, name: str, value: Any) -> int:
+    # Strict: an HDF5 integer only, so a float 1024.7, a bool or a string is refused.
+    if not isinstance(value, (int, np.integer)) or isinstance(value, (bool, np.bool_)):
+        raise RecordingError(f"{p}: header {name}={_shown(value)!r} is not an integer")
+    if value < 1:
+        raise RecordingError(f"{p}: header {name}={_shown(value)!r} is not positive")
+    return int(value)
+
+
+def _sample_rate(p: Path, where: str, value: Any) -> float:
+    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(
+        value, (bool, np.bool_)
+    ):
+        raise RecordingError(f"{p}: {where} sample_rate={_shown(value)!r} is not a number")
+    if not (math.isfinite(float(value)) and float(value) > 0):
+        raise RecordingError(
+            f"{p}: {where} sample_rate={_shown(value)!r} is not a finite positive rate; the "
+            "file is corrupt or was not written by sonar-env"
+        )
+    return float(value)
+
+
+def _json_object(p: Path, name: str, text: str) -> dict[str, Any]:
+    value = json.loads(text or "{}")
+    if not isinstance(value, dict):
+        raise RecordingError(f"{p}: header {name} is {type(value).__name__}, not a JSON object")
+    return value
+
+
+def _stored_items(p: Path, ds: Any, item_bytes: int) -> int:
+    """How many items along axis 0 the file stores bytes for (not how many it declares)."""
+    if ds.compression is not None:
+        raise RecordingError(
+            f"{p}: /{ds.name.lstrip('/')} is compressed ({ds.compression}), which sonar-env "
+            "never writes: not a recording it made"
+        )
+    return int(ds.id.get_storage_size()) // max(item_bytes, 1)
+
+
+# The file form of one variable-length string: its length, heap address and index.
+_VLEN_ITEM_BYTES = 16
+
+
+def _read_open(p: Path, f: Any, size: int) -> Recording:
     fmt = f.attrs.get("format")
     if isinstance(fmt, bytes):
         fmt = fmt.decode()
@@ -470,26 +544,69 @@ def _read_open(p: Path, f: Any) -> Recording:
             f"{p} is an HDF5 file but not a recording (format {fmt!r}, expected "
             f"{RECORDING_FORMAT!r})"
         )
-    version = int(f.attrs.get("format_version", -1))
+    version = f.attrs.get("format_version", -1)
+    if not isinstance(version, (int, np.integer)) or isinstance(version, (bool, np.bool_)):
+        raise RecordingError(f"{p}: header format_version={_shown(version)!r} is not an integer")
+    version = int(version)
     if version != RECORDING_VERSION:
         raise RecordingError(
             f"{p}: recording format_version {version} is not supported (this code reads "
             f"version {RECORDING_VERSION}); use a matching sonar-env version"
         )
     try:
-        rig = json.loads(_text(f.attrs["rig"]) or "{}")
+        rig = _json_object(p, "rig", _text(f.attrs["rig"]))
         scene_text = _text(f.attrs["scene"])
         scene = scene_from_dict(json.loads(scene_text)) if scene_text else None
-        meta = json.loads(_text(f.attrs["meta"]) or "{}")
-        shape = (int(f.attrs["n_tx"]), int(f.attrs["n_rx"]), int(f.attrs["n_samples"]))
-        sample_rate = float(f.attrs["sample_rate"])
+        meta = _json_object(p, "meta", _text(f.attrs["meta"]))
+        n_tx, n_rx, n_samples = (
+            _positive_int(p, k, f.attrs[k]) for k in ("n_tx", "n_rx", "n_samples")
+        )
+        shape = (n_tx, n_rx, n_samples)
+        sample_rate = _sample_rate(p, "header", f.attrs["sample_rate"])
         echoes_ds, rows_ds, meta_ds = f["echoes"], f["records"], f["meta"]
-    except (KeyError, ValueError, OSError) as exc:
+        meta_in_crc = int(f.attrs.get("crc_covers_meta", 0)) == 1
+    except (KeyError, ValueError, OSError, TypeError) as exc:
+        if isinstance(exc, RecordingError):
+            raise
         raise RecordingError(
             f"{p}: the recording's header is incomplete or corrupt ({exc})"
         ) from exc
+    if echoes_ds.ndim != 4 or tuple(echoes_ds.shape[1:]) != shape or echoes_ds.dtype != "<i2":
+        raise RecordingError(
+            f"{p}: the header says (n_tx, n_rx, n_samples) = {shape} but /echoes is "
+            f"{echoes_ds.dtype} {tuple(echoes_ds.shape[1:])} per record: the header does not "
+            "match its echoes"
+        )
+    if rows_ds.dtype != RECORD_DTYPE or meta_ds.dtype.kind != "O":
+        raise RecordingError(f"{p}: /records or /meta is not of the recording's types")
+    if not (meta_in_crc and echoes_ds.fletcher32 and rows_ds.fletcher32):
+        warnings.warn(
+            f"{p} was written before recordings checksummed every dataset: a flipped bit in "
+            "its records' extras (meta) goes unseen (echoes and poses keep their CRC-32)",
+            UnchecksummedDataWarning,
+            stacklevel=3,
+        )
     announced = max(echoes_ds.shape[0], rows_ds.shape[0], meta_ds.shape[0])
-    n = min(echoes_ds.shape[0], rows_ds.shape[0], meta_ds.shape[0])
+    # Only records whose bytes the file stores: a small file that declares 40,000 records
+    # must not allocate 40,000 (unallocated chunks read back as zeros).
+    per_echo = int(np.prod(shape)) * 2
+    stored = (
+        _stored_items(p, echoes_ds, per_echo) * per_echo
+        + _stored_items(p, rows_ds, 1) // RECORD_DTYPE.itemsize * RECORD_DTYPE.itemsize
+        + _stored_items(p, meta_ds, 1)
+    )
+    if stored > size:
+        raise RecordingError(
+            f"{p}: its datasets claim {stored:,} stored bytes in a {size:,}-byte file: corrupt"
+        )
+    n = min(
+        echoes_ds.shape[0],
+        rows_ds.shape[0],
+        meta_ds.shape[0],
+        _stored_items(p, echoes_ds, per_echo),
+        _stored_items(p, rows_ds, RECORD_DTYPE.itemsize),
+        _stored_items(p, meta_ds, _VLEN_ITEM_BYTES),
+    )
     records: list[Record] = []
     try:  # one bulk read when the file is whole; record by record after a failure
         echoes_all, rows_all, metas_all = echoes_ds[:n], rows_ds[:n], meta_ds[:n]
@@ -501,11 +618,13 @@ def _read_open(p: Path, f: Any) -> Recording:
                 echoes, row, meta_text = echoes_all[i], rows_all[i], metas_all[i]
             else:
                 echoes, row, meta_text = echoes_ds[i], rows_ds[i], meta_ds[i]
-            if _crc(echoes, row) != int(row["crc32"]):
+            raw_meta = meta_text if isinstance(meta_text, bytes) else str(meta_text).encode()
+            if _crc(echoes, row, raw_meta if meta_in_crc else None) != int(row["crc32"]):
                 break
             extras = json.loads(_text(meta_text))
         except (OSError, ValueError, RuntimeError, UnicodeDecodeError):
             break
+        _sample_rate(p, f"record {i}", float(row["sample_rate"]))
         temp = float(row["temperature_c"])
         records.append(
             Record(

@@ -153,3 +153,127 @@ def test_writer_refuses_what_is_not_a_raw_capture(tmp_path):
     rec = read_recording(tmp_path / "b.h5")
     assert len(rec) == 1 and rec[0].commanded_pose is None and rec[0].measured_pose == Pose()
     assert json.loads(json.dumps(rec[0].meta)) == rec[0].meta
+
+
+# ---------------------------------------------------------------- integrity (issue 24)
+def _edit_attrs(path, **attrs):
+    with h5py.File(path, "r+") as f:
+        for k, v in attrs.items():
+            f.attrs[k] = v
+
+
+@pytest.mark.parametrize(
+    ("attrs", "match"),
+    [
+        ({"n_samples": 32}, "does not match its echoes"),
+        ({"sample_rate": float("nan")}, "sample_rate=nan"),
+        ({"sample_rate": -200e3}, "finite positive"),
+        ({"sample_rate": "200e3"}, "not a number"),
+        ({"n_tx": 4.0}, "n_tx=4.0 is not an integer"),
+        ({"n_rx": "4"}, "not an integer"),
+        ({"n_tx": 0}, "not positive"),
+        ({"format_version": 1.0}, "format_version"),
+        ({"rig": "[1, 2]"}, "rig is list"),
+    ],
+)
+def test_header_is_checked_strictly_against_the_echoes(tmp_path, attrs, match):
+    path = tmp_path / "run.h5"
+    _record(path, 2)
+    _edit_attrs(path, **attrs)
+    with pytest.raises(RecordingError, match=match) as err:
+        read_recording(path)
+    assert isinstance(err.value, ValueError)
+
+
+def test_declared_records_beyond_the_file_allocate_nothing(tmp_path):
+    import tracemalloc
+
+    path = tmp_path / "run.h5"
+    _record(path, 3)
+    with h5py.File(path, "r+") as f:  # 40,000 records announced, 3 stored
+        for name in ("echoes", "records", "meta"):
+            f[name].resize(40_000, axis=0)
+    size = path.stat().st_size
+    assert size < 400_000
+    tracemalloc.start()
+    try:
+        with pytest.warns(RecordingTruncatedWarning):
+            rec = read_recording(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(rec) == 3 and rec.lost == 40_000 - 3
+    assert peak < 4 * size + (4 << 20), f"{peak:,} bytes for a {size:,}-byte file"
+
+
+def test_cut_in_the_first_64_kib_is_a_recording_error(tmp_path):
+    path = tmp_path / "run.h5"
+    _record(path, 3)
+    blob = path.read_bytes()
+    cut = tmp_path / "cut.h5"
+    for n in range(8, 65536, 1021):
+        cut.write_bytes(blob[:n])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RecordingTruncatedWarning)
+            try:
+                read_recording(cut)
+            except RecordingError:
+                pass  # what is wanted: never a raw OSError or KeyError
+
+
+def test_a_flipped_bit_in_a_records_extras_is_caught(tmp_path):
+    path = tmp_path / "run.h5"
+    _record(path, 3)
+    blob = bytearray(path.read_bytes())
+    at = blob.find(b'"backend": "simulated"')
+    assert at > 0
+    blob[at + 3] ^= 0x01  # "backend" -> "bacKend"-like: still valid JSON
+    path.write_bytes(bytes(blob))
+    with pytest.warns(RecordingTruncatedWarning):
+        rec = read_recording(path)
+    assert len(rec) < 3  # the record whose extras changed is not returned as if whole
+
+
+def test_recording_written_before_checksums_loads_with_a_warning(tmp_path):
+    from recon.hdf5_checks import UnchecksummedDataWarning
+    from sonar_env.recording import RECORD_DTYPE, _crc
+
+    path = tmp_path / "old.h5"
+    echoes = np.arange(4 * 4 * 64, dtype="<i2").reshape(1, 4, 4, 64)
+    row = np.zeros(1, RECORD_DTYPE)
+    row["commanded_pose"] = row["measured_pose"] = [0.1, 0.0, 0.0]
+    row["sample_rate"] = 200e3
+    row["crc32"] = _crc(echoes[0], row[0])  # the CRC of before: echoes and row only
+    with h5py.File(path, "w") as f:  # the layout of format version 1 before issue 24
+        f.attrs.update(
+            format="sonar-env/recording",
+            format_version=1,
+            created_wall_s=0.0,
+            rig="{}",
+            scene="",
+            meta="{}",
+            n_tx=4,
+            n_rx=4,
+            n_samples=64,
+            sample_rate=200e3,
+        )
+        f.create_dataset("echoes", data=echoes, maxshape=(None, 4, 4, 64), chunks=(1, 4, 4, 64))
+        f.create_dataset("records", data=row, maxshape=(None,), chunks=(64,))
+        meta = f.create_dataset(
+            "meta", (1,), maxshape=(None,), chunks=(64,), dtype=h5py.string_dtype()
+        )
+        meta[0] = "{}"
+    with pytest.warns(UnchecksummedDataWarning, match="written before"):
+        rec = read_recording(path)
+    assert len(rec) == 1 and rec[0].commanded_pose == Pose(0.1, 0.0, 0.0)
+
+
+def test_new_recordings_carry_checksums(tmp_path):
+    path = tmp_path / "run.h5"
+    _record(path, 1)
+    with h5py.File(path, "r") as f:
+        assert f["echoes"].fletcher32 and f["records"].fletcher32
+        assert f.attrs["crc_covers_meta"] == 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert len(read_recording(path)) == 1

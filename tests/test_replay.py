@@ -122,3 +122,23 @@ def test_replay_keeps_the_callers_generator_in_step(tmp_path):
     replay_rng = np.random.default_rng(9)
     ReplayBackend(path).acquire(START, replay_rng)
     assert live_rng.integers(1 << 30) == replay_rng.integers(1 << 30)
+
+
+def test_nearest_mode_refuses_records_of_unknown_pose(tmp_path):
+    from sonar_env.backends.base import Acquisition
+    from sonar_env.recording import RecordingError
+
+    path = tmp_path / "posed_and_not.h5"
+    sim = SimulatedBackend(SCENE)
+    writer = _writer(path)
+    writer.append(sim.acquire(Pose(0.05, 0.5, 0.0)), commanded=Pose(0.05, 0.5, 0.0))
+    unknown = sim.acquire(Pose(0.3, 0.3, 0.0))
+    writer.append(Acquisition(unknown.echoes, unknown.sample_rate, pose=None), commanded=None)
+    writer.close()
+    with pytest.raises(RecordingError, match=r"1 of 2 records have no pose .*record 1"):
+        ReplayBackend(path, mode="nearest")
+    # Sequentially it never stands in for a pose either (it used to be taken as (0, 0, 0)).
+    rb = ReplayBackend(path)
+    rb.acquire(Pose(0.05, 0.5, 0.0))
+    with pytest.raises(ReplayMismatch):
+        rb.acquire(Pose())

@@ -93,6 +93,15 @@ class ReplayBackend(AcquisitionBackend):
         self._poses: NDArray[np.float64] = np.array(
             [_pose_of(rec) for rec in r.records], dtype=float
         )
+        unknown = np.flatnonzero(~np.isfinite(self._poses).all(axis=1))
+        if mode == "nearest" and unknown.size:
+            # Served "nearest" to any pose, a capture of unknown pose would stand in for
+            # wherever it was asked (it used to be taken as (0, 0, 0)).
+            raise RecordingError(
+                f"{r.path}: {unknown.size} of {len(r)} records have no pose (first: record "
+                f"{int(unknown[0])}), so mode='nearest' cannot place them; replay it in "
+                "sequential mode, or record with a motion backend that reports poses"
+            )
 
     def __len__(self) -> int:
         return len(self.recording)
@@ -163,8 +172,9 @@ class ReplayBackend(AcquisitionBackend):
 
 def _pose_of(rec: Record) -> tuple[float, float, float]:
     # The replay is asked for the pose the caller commanded; fall back to the measured one.
-    p = rec.commanded_pose or rec.measured_pose or Pose()
-    return (p.x, p.y, p.heading)
+    p = rec.commanded_pose or rec.measured_pose
+    # NaN, not (0, 0, 0): a capture of unknown pose matches no pose asked for.
+    return (math.nan, math.nan, math.nan) if p is None else (p.x, p.y, p.heading)
 
 
 def _fmt(p: Pose | NDArray[np.float64]) -> str:
