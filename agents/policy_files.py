@@ -206,10 +206,10 @@ def policy_config(policy: Any) -> dict[str, Any]:
     Raises:
         PolicyFileError: If the policy uses a class or setting this loader cannot rebuild.
     """
-    params = policy._get_constructor_parameters()
+    # The constructor's arguments, as the policy keeps them in public attributes.
     cls = type(policy).__name__
-    fx = params["features_extractor_class"].__name__
-    act = params["activation_fn"].__name__
+    fx = policy.features_extractor_class.__name__
+    act = policy.activation_fn.__name__
     for table, name, what in (
         (_policy_classes(), cls, "policy class"),
         (_features_extractors(), fx, "features extractor"),
@@ -217,21 +217,21 @@ def policy_config(policy: Any) -> dict[str, Any]:
     ):
         if name not in table:
             raise PolicyFileError(f"{what} {name} is not one this loader rebuilds")
-    if params.get("use_sde"):
+    if policy.use_sde:
         raise PolicyFileError("a gSDE policy (use_sde=True) is not supported")
     return {
         "format": FORMAT,
         "version": FORMAT_VERSION,
         "policy_class": cls,
-        "observation_space": space_to_json(params["observation_space"]),
-        "action_space": space_to_json(params["action_space"]),
-        "net_arch": params["net_arch"],
+        "observation_space": space_to_json(policy.observation_space),
+        "action_space": space_to_json(policy.action_space),
+        "net_arch": policy.net_arch,
         "activation_fn": act,
-        "ortho_init": bool(params["ortho_init"]),
-        "normalize_images": bool(params["normalize_images"]),
-        "share_features_extractor": bool(params.get("share_features_extractor", True)),
+        "ortho_init": bool(policy.ortho_init),
+        "normalize_images": bool(policy.normalize_images),
+        "share_features_extractor": bool(policy.share_features_extractor),
         "features_extractor_class": fx,
-        "features_extractor_kwargs": dict(params["features_extractor_kwargs"] or {}),
+        "features_extractor_kwargs": dict(policy.features_extractor_kwargs or {}),
     }
 
 
