@@ -270,8 +270,10 @@ def save_capture(path: Path, acq: Any, scene_json: str | None = None) -> None:
     elif path.suffix in (".h5", ".hdf5"):
         import h5py
 
+        from recon.hdf5_checks import CHECKSUM
+
         with h5py.File(path, "w") as f:
-            f.create_dataset("echoes", data=echoes)
+            f.create_dataset("echoes", data=echoes, **CHECKSUM)  # a flipped bit: a read error
             f.attrs.update(
                 sample_rate=acq.sample_rate,
                 pose=pose,
