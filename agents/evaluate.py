@@ -53,8 +53,11 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
     reset_options: dict[str, Any] | None = None,
     version: str = "v1",
+    trusted: bool = False,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on ``task``/``split`` of SonarMapping ``version``; a JSON summary.
+
+    ``trusted`` allows a stable-baselines3 ``.zip`` policy (``--trust-policy``).
 
     Raises:
         ValueError: On a bad episode count, task or policy.
@@ -67,7 +70,14 @@ def evaluate(
         raise ValueError(f"--task must be one of {sorted(sonar_env.TASKS)}, got {task!r}")
     kwargs = env_kwargs or {}
     eps = run_episodes(
-        policy, task, episode_seeds(seed, episodes), split, kwargs, reset_options, version
+        policy,
+        task,
+        episode_seeds(seed, episodes),
+        split,
+        kwargs,
+        reset_options,
+        version,
+        trusted,
     )
     return {
         "policy": policy,
@@ -108,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
         kwargs,
         reset_options,
         args.env,
+        trusted=args.trust_policy,
     )
     report(out, args.json)
     return 0
@@ -115,5 +126,5 @@ def run(args: argparse.Namespace) -> int:
 
 # The names of v1's first release, before versions became data (one version more).
 __getattr__ = deprecated_aliases(
-    __name__, {"evaluate_v1": "evaluate", "run_v1": "run", "add_v1_arguments": "add_arguments"}
+    __name__, {"evaluate": "evaluate", "run_v1": "run", "add_arguments": "add_arguments"}
 )

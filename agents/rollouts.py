@@ -96,11 +96,13 @@ def run_episodes(
     env_kwargs: dict[str, Any] | None = None,
     reset_options: dict[str, Any] | None = None,
     version: str = "v1",
+    trusted: bool = False,
 ) -> list[Episode]:
     """Play ``policy`` on ``task``'s ``split`` for one episode per reset seed.
 
     ``reset_options`` go to every ``reset`` (a replay's recorded start pose); ``version``
-    is the SonarMapping version (v1 or later).
+    is the SonarMapping version (v1 or later); ``trusted`` allows a stable-baselines3
+    ``.zip`` policy (``--trust-policy``: it is unpickled).
     """
     import gymnasium as gym
 
@@ -125,8 +127,9 @@ def run_episodes(
             )
         expert = PrivilegedExpert()
     else:
-        pol = load_policy(policy, task=task)
-        if hasattr(pol, "policy"):  # an SB3 model: one small forward pass per step
+        pol = load_policy(policy, task=task, trusted=trusted)
+        if hasattr(pol, "policy") or hasattr(pol, "features_extractor"):
+            # an SB3 model or policy: one small forward pass per step
             import torch
 
             torch.set_num_threads(1)  # more threads only spin against the env on 2 cores
@@ -270,5 +273,5 @@ def report(out: dict[str, Any], json_path: Path | None) -> None:
 # The names of v1's first release, before versions became data (one version more).
 __getattr__ = deprecated_aliases(
     __name__,
-    {"EpisodeV1": "Episode", "run_episodes_v1": "run_episodes", "summarise_v1": "summarise"},
+    {"Episode": "Episode", "run_episodes": "run_episodes", "summarise": "summarise"},
 )

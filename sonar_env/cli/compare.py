@@ -46,6 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--json", type=Path, help="also write the results here (default: not written)"
     )
+    from agents.policy_files import add_trust_argument
+
+    add_trust_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -58,11 +61,18 @@ def run(args: argparse.Namespace) -> int:
 
     single_thread_blas()
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
-    out = benchmark(list(TASK_NAMES), policies, args.episodes, args.seed, version=args.env)
+    out = benchmark(
+        list(TASK_NAMES),
+        policies,
+        args.episodes,
+        args.seed,
+        version=args.env,
+        trusted=args.trust_policy,
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "benchmark.json").write_text(json.dumps(out, indent=2))
     if args.json:
         args.json.write_text(json.dumps(out, indent=2))
-    write_report(out, args.out)
+    write_report(out, args.out, trusted=args.trust_policy)
     print(leaderboard(out))
     return 0

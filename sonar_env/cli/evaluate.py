@@ -48,7 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def add_current_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of v1 and later (v0 runs ignore them)."""
     from agents.evaluate import add_arguments as add_env_arguments
+    from agents.policy_files import add_trust_argument
 
+    add_trust_argument(parser)
     add_env_arguments(parser)
 
 

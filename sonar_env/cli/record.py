@@ -119,6 +119,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a policy to run in SonarMapping-v1 (cluster): static, random, heuristic, nbv, "
         "openloop, ppo, ppo_infogain or a model path (this or --poses; no default)",
     )
+    from agents.policy_files import add_trust_argument
+
+    add_trust_argument(parser)
     parser.add_argument(
         "--episodes", type=int, default=1, help="policy episodes (default: %(default)s)"
     )
@@ -310,7 +313,7 @@ def _record_policy(
 
     sensing_matrix, background = _sensing(args.sensing_matrix)
     env = make_env(backend, sensing_matrix, background, args.env)
-    policy = load_policy(args.policy, task="cluster", seed=args.seed)
+    policy = load_policy(args.policy, task="cluster", seed=args.seed, trusted=args.trust_policy)
     # The emulator's scene stays in the file: the env on a board knows no ground truth.
     options: dict[str, Any] = {"pose": start}
     seeds = episode_seeds(args.seed, args.episodes)
