@@ -23,7 +23,7 @@ from sonar_env.motion import (
     SimulatedMotion,
     motion_from_spec,
 )
-from sonar_env.motion.grbl import GrblMotion, parse_status
+from sonar_env.motion.grbl import GrblMotion, GrblStatusError, parse_status
 from sonar_env.motion.grbl_emulator import GrblEmulator
 from sonar_env.robot import MotionConfig
 from sonar_env.scene import Scene
@@ -82,6 +82,51 @@ def test_parse_status():
     assert parse_status("<Hold:0|WPos:0,0,0>")[0] == "Hold"
     with pytest.raises(ValueError, match="status"):
         parse_status("ok")
+
+
+@pytest.mark.parametrize(
+    ("line", "reason"),
+    [
+        ("<Idle|MPos:zz|FS:0,0>", "MPos:zz"),
+        ("<Idle|MPos:zz,0,0,0|FS:0,0>", "MPos:zz,0,0,0"),
+        ("<Idle|MPos:1,2,nan,0>", "MPos"),
+        ("<Idle|WPos:1,2>", "2 axes"),
+        ("<Idle|MPos:>", "MPos"),
+        ("<Idle|MPos:1,2,3,4|WCO:x,0,0,0>", "WCO"),
+        ("<Idle|MPos:1,2,3,4|FS:fast,0>", "FS"),
+    ],
+)
+def test_a_garbled_grbl_status_is_an_error_never_a_position(line, reason):
+    with pytest.raises(GrblStatusError, match=reason) as err:
+        parse_status(line)
+    assert isinstance(err.value, MotionError) and isinstance(err.value, ValueError)
+    # Letter fields are GRBL's own: pins and accessories parse (and are not positions).
+    assert parse_status("<Idle|MPos:1,2,3,4|Pn:XZ|A:SF>")[1]["Pn"] == []
+
+
+class _GarbledGrbl(GrblEmulator):
+    """A GRBL whose status reports turn to noise on demand (a bad cable, a wrong baud)."""
+
+    garbled = False
+
+    def _status_report(self) -> bytes:
+        if self.garbled:
+            return b"<Idle|MPos:zz|FS:0,0>\r\n"
+        return super()._status_report()
+
+
+def test_grbl_stage_refuses_a_garbled_status_over_a_pty():
+    with _GarbledGrbl(speed_mm_s=5000.0, travel_mm=(500.0, 500.0)) as emu:
+        stage = GrblMotion(emu.path, banner_timeout=0.2, timeout=1.0, move_timeout=5.0)
+        try:
+            assert stage.move_to(Pose(0.1, 0.0, 0.0)).x == pytest.approx(0.1)
+            emu.garbled = True
+            with pytest.raises(GrblStatusError, match="MPos:zz"):
+                stage.move_to(Pose(0.2, 0.0, 0.0))
+            with pytest.raises(GrblStatusError):
+                stage.pose()
+        finally:
+            stage.close()
 
 
 @pytest.fixture

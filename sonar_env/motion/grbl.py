@@ -62,24 +62,49 @@ ERRORS: dict[int, str] = {
 }
 
 _STATUS = re.compile(r"<([A-Za-z]+)(?::\d+)?\|([^>]*)>")
+#: Status fields that are numbers (GRBL 1.1 interface, "Real-time Status Reports"); the
+#: others (``Pn:XZ``, ``A:SF``) are letters and are kept as empty lists.
+_NUMERIC_FIELDS = frozenset({"MPos", "WPos", "WCO", "Bf", "Ln", "F", "FS", "Ov"})
+#: Position fields: the axes the bar's pose is read from.
+_POSITION_FIELDS = ("MPos", "WPos", "WCO")
+
+
+class GrblStatusError(MotionError, ValueError):
+    """A GRBL status report that does not parse: never taken for a position."""
 
 
 def parse_status(line: str) -> tuple[str, dict[str, list[float]]]:
     """``<Idle|MPos:1,2,3,4|FS:0,0>`` -> ``("Idle", {"MPos": [1, 2, 3, 4], "FS": [0, 0]})``.
 
     Raises:
-        ValueError: If ``line`` is not a status report.
+        GrblStatusError: If ``line`` is not a status report, or a numeric field (``MPos``,
+            ``WPos``, ``WCO``, ``FS``, ...) holds something other than finite numbers, or a
+            position has fewer than three axes: a garbled report is never a position.
     """
     m = _STATUS.fullmatch(line.strip())
     if m is None:
-        raise ValueError(f"not a GRBL status report: {line!r}")
+        raise GrblStatusError(f"not a GRBL status report: {line!r}")
     fields: dict[str, list[float]] = {}
     for part in m.group(2).split("|"):
         key, _, value = part.partition(":")
-        try:
-            fields[key] = [float(v) for v in value.split(",")] if value else []
-        except ValueError:
+        if key not in _NUMERIC_FIELDS:
             fields[key] = []
+            continue
+        try:
+            numbers = [float(v) for v in value.split(",")]
+        except ValueError:
+            numbers = []
+        if not numbers or not all(math.isfinite(v) for v in numbers):
+            raise GrblStatusError(
+                f"GRBL status field {key}:{value} is not a list of numbers ({line.strip()!r}): "
+                "check the stage's baud rate and cable, or that it runs GRBL 1.1"
+            )
+        if key in _POSITION_FIELDS and len(numbers) < 3:
+            raise GrblStatusError(
+                f"GRBL status field {key} has {len(numbers)} axes, the stage needs X, Y and the "
+                f"rotary ({line.strip()!r}): configure GRBL to report at least three axes"
+            )
+        fields[key] = numbers
     return m.group(1), fields
 
 
@@ -274,7 +299,14 @@ class GrblMotion(MotionBackend):
             time.sleep(self.poll_s)
 
     def _world(self) -> Pose:
-        x, y, a = (self._machine.get(k, 0.0) for k in self.axes)
+        missing = [k for k in self.axes if k not in self._machine]
+        if missing:
+            # Never a default of 0: a stage that did not say where it is has not arrived.
+            raise GrblStatusError(
+                f"the GRBL stage reported no position for axes {', '.join(missing)}: set $10 "
+                "so that status reports carry MPos or WPos, with the rotary axis"
+            )
+        x, y, a = (self._machine[k] for k in self.axes)
         return Pose(
             self.origin.x + x / 1000.0,
             self.origin.y + y / 1000.0,
