@@ -400,3 +400,26 @@ def test_a_board_reset_mid_session_is_recovered(emulator: BoardEmulator) -> None
         assert after.echoes.shape == (4, 4, 256) and np.array_equal(after.echoes, before)
         # Capture 1 may have been fired before the driver read READY; it is discarded.
         assert after.meta["capture_id"] in (1, 2)
+
+
+def test_a_board_backend_refuses_pickle_and_copy(emulator: BoardEmulator) -> None:
+    import copy
+    import pickle
+
+    import gymnasium as gym
+
+    import sonar_env
+
+    with BoardBackend(emulator.port) as bb:
+        for share in (pickle.dumps, copy.copy):
+            with pytest.raises(
+                TypeError, match=r"cannot be pickled or copied.*BoardBackend\(url\)"
+            ):
+                share(bb)
+        # A deep copy (gymnasium copies specs) is the backend itself: one owner per port.
+        assert copy.deepcopy(bb) is bb and copy.deepcopy({"backend": bb})["backend"] is bb
+        # Nothing was shared or closed: the original still captures.
+        assert bb.acquire(Pose()).echoes.shape == (4, 4, 1024)
+        env = gym.make(sonar_env.ENV_ID_V1, backend=bb, reward="infogain", randomize=False)
+        with pytest.raises(TypeError, match=f"BoardBackend cannot be pickled.*{emulator.port}"):
+            pickle.dumps(env)

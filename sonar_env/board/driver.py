@@ -17,7 +17,7 @@ import select
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, NoReturn, SupportsIndex, cast
 
 import numpy as np
 import serial
@@ -268,6 +268,30 @@ class BoardBackend(AcquisitionBackend):
         self._close_port()
 
     def __enter__(self) -> BoardBackend:
+        return self
+
+    def _not_shareable(self) -> TypeError:
+        return TypeError(
+            f"a BoardBackend cannot be pickled or copied: it owns the open port {self.url} "
+            "(its file descriptor means another file in another process, and a copy would "
+            "share and close this one's); pass the URL and open a new BoardBackend(url) where "
+            "it is needed, one per port"
+        )
+
+    def __reduce_ex__(self, protocol: SupportsIndex) -> NoReturn:
+        """Refuse pickling: the port (a file descriptor) means nothing in another process."""
+        raise self._not_shareable()
+
+    def __copy__(self) -> NoReturn:
+        """Refuse a copy: two objects closing one port would break each other."""
+        raise self._not_shareable()
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> BoardBackend:
+        """This same object: a port has one owner, so a deep copy never makes a second.
+
+        Gymnasium deep-copies an env's spec, whose kwargs hold the backend; a second
+        object on the fd would close the port under this one when it is collected.
+        """
         return self
 
     def _pulse_dtr(self) -> None:
