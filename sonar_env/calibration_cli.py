@@ -208,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
     """Run `sonar-env calibrate`."""
     from sonar_env.board import BoardBackend
     from sonar_env.calibration_run import CalibrationSettings, run_calibration
-    from sonar_env.motion import motion_from_spec
+    from sonar_env.motion import SimulatedMotion, motion_from_spec
 
     grid = parse_roi(args.roi)
     pose = parse_pose(args.pose)
@@ -222,6 +222,9 @@ def run(args: argparse.Namespace) -> int:
 
         motion = OperatorMotion()
     with BoardBackend(args.port, timeout=args.timeout) as board:
+        # The emulator's world as it was: calibration places its own pole there, and a
+        # recording made afterwards must see the user's scene, not an empty one.
+        scene_before = board.get_scene() if isinstance(motion, SimulatedMotion) else None
         try:
             place, _pole = _placer(args, board, pose, motion)
             hello = hello_dict(board)
@@ -235,6 +238,8 @@ def run(args: argparse.Namespace) -> int:
                 sample_rate=board.sample_rate,
                 carrier_hz=float(hello.get("carrier_hz", 50e3)),
                 rig=hello,
+                # The gain and firing order shape H as much as the rig does.
+                physics={"config": dataclasses.asdict(board.configuration())},
             )
             result = run_calibration(
                 board,
@@ -248,7 +253,15 @@ def run(args: argparse.Namespace) -> int:
             )
         finally:
             motion.close()
+            if scene_before is not None:
+                board.set_scene(scene_before)
     sm = result.sensing_matrix
+    if result.finished_before:
+        print(
+            f"{args.out} is already a finished calibration of these settings: H "
+            f"{sm.H.shape[0]} x {sm.H.shape[1]}, {sm.temperature_c:.2f} C; nothing measured"
+        )
+        return 0
     print(
         f"wrote {args.out}: H {sm.H.shape[0]} x {sm.H.shape[1]}, provenance {sm.provenance}, "
         f"{result.temperature_c:.2f} C; {result.measured} measured now, {result.resumed} resumed"

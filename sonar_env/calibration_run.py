@@ -16,13 +16,26 @@ capture minus the background. Here every column is on disk before the next one s
   temperature the board reported) is written beside it and renamed over it, keeping the
   per-column record in its ``calibration`` group.
 
+What a resume trusts (``tests/test_calibration_resume.py``):
+
+* every field that shapes H is compared with the file's, in progress or finished: ROI,
+  repeats, pose, the capture's shape, the board id, the firmware, the rest of the board's
+  HELLO (rig) and its configuration (gain, firing order); a mismatch is one
+  :class:`CalibrationError` naming the field, the file's value and this run's;
+* each done column (and the background) carries a CRC-32 of its index, sum, temperature
+  and times, written before its done flag: a flipped bit, or a flag set on a column
+  never measured, is refused;
+* temporaries a kill left (``.NAME.PID.*.h5`` / ``.tmp``) are removed by the next run;
+  the files are created with the user's umask.
+
 Layout while in progress (``format`` attribute ``sonar-env/calibration``)::
 
-    /calibration  attrs: settings (JSON: grid, repeats, pose, rig, n_tx, n_rx, n_samples,
-                         sample_rate, carrier_hz, started)
-        background_sum (m,) f8, background_done (1,) u1, background_temperature_c (1,) f8
+    /calibration  attrs: settings (JSON: grid, repeats, pose, rig, physics, n_tx, n_rx,
+                         n_samples, sample_rate, carrier_hz, started)
+        background_sum (m,) f8, background_done (1,) u1, background_temperature_c (1,) f8,
+        background_crc (1,) u4
         column_sums (n, m) f8, column_done (n,) u1, column_temperature_c (n,) f8,
-        column_time (n, 2) f8 (monotonic, wall)
+        column_time (n, 2) f8 (monotonic, wall), column_crc (n,) u4
 """
 
 from __future__ import annotations
@@ -30,8 +43,11 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 import tempfile
 import time
+import warnings
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,7 +87,10 @@ class CalibrationSettings:
         n_samples: Samples per channel.
         sample_rate: Samples per second.
         carrier_hz: The burst's frequency.
-        rig: The rig the board described (HELLO), kept with H.
+        rig: The rig the board described (HELLO), kept with H; its board id and
+            firmware are compared on their own.
+        physics: What else shapes the echoes: the board's configuration (CONFIGURE: gain,
+            firing order, burst) or a simulator's physics, medium and rig.
     """
 
     grid: RoiGrid
@@ -83,6 +102,7 @@ class CalibrationSettings:
     sample_rate: float
     carrier_hz: float = 50e3
     rig: dict[str, Any] = field(default_factory=dict)
+    physics: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if int(self.repeats) != self.repeats or self.repeats < 1:
@@ -93,8 +113,8 @@ class CalibrationSettings:
         """Rows of H, n_tx * n_rx * n_samples."""
         return self.n_tx * self.n_rx * self.n_samples
 
-    def key(self) -> dict[str, Any]:
-        """The fields a resumed run must share with the file."""
+    def record(self) -> dict[str, Any]:
+        """The JSON-ready settings a calibration file keeps (its ``settings`` attribute)."""
         return {
             "grid": self.grid.to_dict(),
             "repeats": int(self.repeats),
@@ -103,7 +123,50 @@ class CalibrationSettings:
             "n_rx": self.n_rx,
             "n_samples": self.n_samples,
             "sample_rate": float(self.sample_rate),
+            "carrier_hz": float(self.carrier_hz),
+            "rig": self.rig,
+            "physics": self.physics,
         }
+
+    def key(self) -> dict[str, Any]:
+        """The fields a resumed run must share with the file (see :func:`settings_key`)."""
+        return settings_key(json.loads(json.dumps(self.record())))
+
+
+#: HELLO fields that do not shape H: where the port is, the link's framing and rate, the
+#: protocol's minor version (a host or firmware update that adds messages only).
+_RIG_IGNORED = frozenset({"url", "protocol_minor", "chunk_samples", "baud"})
+
+
+def settings_key(record: dict[str, Any]) -> dict[str, Any]:
+    """Everything in a settings record that shapes H, flat, so a mismatch names its field.
+
+    ``board_id`` and ``firmware`` come out of the rig (the board's HELLO) on their own; the
+    rest of the HELLO stays under ``rig``. ``physics`` is None in a file written before
+    it was recorded.
+
+    Args:
+        record: A :meth:`CalibrationSettings.record` as stored (after JSON).
+    """
+    rig = dict(record.get("rig") or {})
+    key = {
+        name: record.get(name)
+        for name in (
+            "grid",
+            "repeats",
+            "pose",
+            "n_tx",
+            "n_rx",
+            "n_samples",
+            "sample_rate",
+            "carrier_hz",
+        )
+    }
+    key["board_id"] = rig.pop("board_id", None)
+    key["firmware"] = rig.pop("firmware", None)
+    key["rig"] = {k: v for k, v in rig.items() if k not in _RIG_IGNORED}
+    key["physics"] = record.get("physics")
+    return key
 
 
 def _h5py() -> Any:
@@ -117,37 +180,194 @@ def _fsync(path: Path) -> None:
         os.fsync(fh.fileno())
 
 
+def _umask() -> int:
+    # os.umask can only be read by setting it: set it back at once.
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _publish(tmp: Path, path: Path) -> None:
+    """Give ``tmp`` the user's umask (mkstemp makes it 0600), flush it, rename it over."""
+    os.chmod(tmp, 0o666 & ~_umask())
+    _fsync(tmp)
+    os.replace(tmp, path)
+
+
+def _temporary(path: Path, suffix: str) -> Path:
+    """A new temporary beside ``path``, named ``.NAME.PID.XXXXXXXX.SUFFIX`` (see orphans)."""
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.{os.getpid()}.", suffix=suffix, dir=path.parent
+    )
+    os.close(fd)
+    return Path(tmp)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process: alive, and not ours to judge
+    return True
+
+
+def remove_orphans(path: str | os.PathLike[str]) -> list[Path]:
+    """Delete temporaries a killed calibration left beside ``path``; return them.
+
+    A kill during the final write (or the creation of the file) leaves ``.NAME.PID.*.h5``
+    or ``.tmp`` beside it, up to the size of H. One whose writer (PID) still runs is kept:
+    that is another calibration writing now. Names without a PID (older sonar-env) go too.
+    """
+    p = Path(path)
+    if not p.parent.is_dir():
+        return []
+    removed = []
+    prefix = f".{p.name}."
+    for tmp in p.parent.iterdir():
+        name = tmp.name
+        if not (name.startswith(prefix) and name.endswith((".tmp", ".h5"))) or not tmp.is_file():
+            continue
+        parts = name[len(prefix) :].split(".")
+        if len(parts) == 3 and parts[0].isdigit():
+            if int(parts[0]) != os.getpid() and _alive(int(parts[0])):
+                continue
+        elif len(parts) != 2:
+            continue  # not a name this module makes
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
+
+
+def _column_crc(index: int, total: NDArray[np.float64], temperature: float, times: Any) -> int:
+    """CRC-32 of one column's record: its index, exact sum, temperature and times."""
+    crc = zlib.crc32(struct.pack("<I", index & 0xFFFFFFFF))
+    crc = zlib.crc32(np.ascontiguousarray(total, dtype="<f8").tobytes(), crc)
+    crc = zlib.crc32(struct.pack("<d", temperature), crc)
+    return zlib.crc32(np.ascontiguousarray(times, dtype="<f8").tobytes(), crc)
+
+
+#: The background's index in :func:`_column_crc` (no column has it).
+_BACKGROUND = 0xFFFFFFFF
+
+
 def create_progress_file(path: Path, settings: CalibrationSettings) -> None:
     """Create the in-progress file with every dataset allocated, atomically."""
     h5py = _h5py()
     n, m = settings.grid.n_cells, settings.rows
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    tmp = _temporary(path, ".tmp")
     try:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = CALIBRATION_FORMAT
             g = f.create_group(_GROUP)
-            g.attrs["settings"] = json.dumps(
-                {
-                    **settings.key(),
-                    "carrier_hz": settings.carrier_hz,
-                    "rig": settings.rig,
-                    "started_wall_s": time.time(),
-                }
-            )
+            g.attrs["settings"] = json.dumps({**settings.record(), "started_wall_s": time.time()})
             # Written with data: contiguous and allocated now, never resized later.
             g.create_dataset("background_sum", data=np.zeros(m))
             g.create_dataset("background_done", data=np.zeros(1, np.uint8))
             g.create_dataset("background_temperature_c", data=np.full(1, np.nan))
+            g.create_dataset("background_crc", data=np.zeros(1, np.uint32))
             g.create_dataset("column_sums", data=np.zeros((n, m)))
             g.create_dataset("column_done", data=np.zeros(n, np.uint8))
             g.create_dataset("column_temperature_c", data=np.full(n, np.nan))
             g.create_dataset("column_time", data=np.full((n, 2), np.nan))
-        _fsync(Path(tmp))
-        os.replace(tmp, path)
+            # A column's CRC is written with it, before its done flag: a flipped bit in
+            # its sum, or a done flag set on a column never measured, fails it.
+            g.create_dataset("column_crc", data=np.zeros(n, np.uint32))
+        _publish(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def _stored_settings(path: Path, f: Any) -> dict[str, Any]:
+    g = f.get(_GROUP)
+    if g is None or "settings" not in g.attrs:
+        raise CalibrationError(
+            f"{path} is not a calibration sonar-env measured (no calibration settings in it); "
+            "choose another --out, or drop --resume after moving it away"
+        )
+    try:
+        stored = json.loads(g.attrs["settings"])
+    except (TypeError, ValueError) as exc:
+        raise CalibrationError(f"{path}: its calibration settings are unreadable ({exc})") from exc
+    if not isinstance(stored, dict):
+        raise CalibrationError(f"{path}: its calibration settings are not a JSON object")
+    return stored
+
+
+def _short(value: Any) -> str:
+    text = json.dumps(value, sort_keys=True)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def check_settings(path: Path, stored: dict[str, Any], settings: CalibrationSettings) -> None:
+    """Refuse to go on with ``path`` unless every field that shapes H is the file's.
+
+    Raises:
+        CalibrationError: Naming each field that differs, the file's value and this run's.
+    """
+    have, want = settings_key(stored), settings.key()
+    if have["physics"] is None:
+        # Written by a sonar-env that did not record it: what cannot be compared is said.
+        warnings.warn(
+            f"{path} does not record the board's configuration (an older sonar-env wrote "
+            "it): the gain and firing order are not compared",
+            stacklevel=3,
+        )
+        have["physics"] = want["physics"]
+    diff = [k for k in want if have.get(k) != want[k]]
+    if not diff:
+        return
+    parts: list[str] = []
+    for k in diff:
+        a, b = have.get(k), want[k]
+        if isinstance(a, dict) and isinstance(b, dict):
+            # Name the sub-field (rig.positions_um, physics.config), not the whole dict.
+            sub = sorted(x for x in set(a) | set(b) if a.get(x) != b.get(x))
+            parts.extend(
+                f"{k}.{x}: {_short(a.get(x))} in the file, {_short(b.get(x))} now" for x in sub
+            )
+        else:
+            parts.append(f"{k}: {_short(a)} in the file, {_short(b)} now")
+    raise CalibrationError(
+        f"{path} was measured with other settings ({'; '.join(parts)}): resume with the same "
+        "board, --roi, --repeats and --pose, or start a new --out"
+    )
+
+
+def _check_columns(path: Path, g: Any) -> None:
+    """Refuse a file whose done columns (or background) fail their CRC."""
+    if "column_crc" not in g:
+        warnings.warn(
+            f"{path} has no per-column checksums (an older sonar-env wrote it): its measured "
+            "columns are taken as they are",
+            stacklevel=3,
+        )
+        return
+    done = np.flatnonzero(np.asarray(g["column_done"][()], dtype=bool)).tolist()
+    crcs = np.asarray(g["column_crc"][()])
+    temps = np.asarray(g["column_temperature_c"][()])
+    times = np.asarray(g["column_time"][()])
+    bad = [
+        i
+        for i in done
+        if _column_crc(i, g["column_sums"][i], float(temps[i]), times[i]) != int(crcs[i])
+    ]
+    if g["background_done"][0]:
+        bg = _column_crc(
+            _BACKGROUND, g["background_sum"][()], float(g["background_temperature_c"][0]), []
+        )
+        if bg != int(g["background_crc"][0]):
+            bad.insert(0, -1)
+    if bad:
+        names = ", ".join("the background" if i < 0 else f"column {i}" for i in bad[:5])
+        more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+        raise CalibrationError(
+            f"{path}: {names}{more} marked measured fail their checksum (a flipped bit, or a "
+            "done flag set on a column never measured): the file cannot be resumed; move it "
+            "away and calibrate into a new --out"
+        )
 
 
 def _check_resumable(path: Path, f: Any, settings: CalibrationSettings) -> None:
@@ -156,18 +376,8 @@ def _check_resumable(path: Path, f: Any, settings: CalibrationSettings) -> None:
             f"{path} is not a calibration in progress; choose another --out, or drop --resume "
             "after moving it away"
         )
-    try:
-        stored = json.loads(f[_GROUP].attrs["settings"])
-    except (KeyError, ValueError) as exc:
-        raise CalibrationError(f"{path}: its calibration settings are unreadable ({exc})") from exc
-    want = settings.key()
-    diff = [k for k in want if stored.get(k) != json.loads(json.dumps(want[k]))]
-    if diff:
-        raise CalibrationError(
-            f"{path} was started with other settings ({', '.join(diff)}: "
-            + "; ".join(f"{k}={stored.get(k)} not {want[k]}" for k in diff)
-            + "): resume with the same --roi, --repeats and board, or start a new --out"
-        )
+    check_settings(path, _stored_settings(path, f), settings)
+    _check_columns(path, f[_GROUP])
 
 
 @dataclass
@@ -179,12 +389,15 @@ class CalibrationResult:
         measured: Columns (and background) measured in this run.
         resumed: Columns found already done in the file.
         temperature_c: The temperature H is tagged with (mean over the columns).
+        finished_before: ``out`` was a finished calibration of the same settings already:
+            nothing was measured or written.
     """
 
     sensing_matrix: SensingMatrix
     measured: int
     resumed: int
     temperature_c: float
+    finished_before: bool = False
 
 
 def run_calibration(
@@ -228,14 +441,22 @@ def run_calibration(
             "--out (a measured calibration is never overwritten)"
         )
     path.parent.mkdir(parents=True, exist_ok=True)
+    for orphan in remove_orphans(path):
+        say(f"removed {orphan.name}, left by a calibration killed while writing {path.name}")
     if resume and path.exists():
         try:
             done_sm = SensingMatrix.load(path)
         except ValueError:
             done_sm = None
         if done_sm is not None:
-            say(f"{path} is already a finished calibration; nothing to do")
-            return CalibrationResult(done_sm, 0, settings.grid.n_cells, done_sm.temperature_c)
+            # A finished file is checked as strictly as one in progress: "nothing to do"
+            # is true only of a calibration with these very settings.
+            with h5py.File(path, "r") as f:
+                check_settings(path, _stored_settings(path, f), settings)
+            say(f"{path} is already a finished calibration of these settings; nothing to do")
+            return CalibrationResult(
+                done_sm, 0, settings.grid.n_cells, done_sm.temperature_c, finished_before=True
+            )
     else:
         create_progress_file(path, settings)
     n, repeats = settings.grid.n_cells, settings.repeats
@@ -244,6 +465,7 @@ def run_calibration(
     with h5py.File(path, "r+") as f:
         _check_resumable(path, f, settings)
         g = f[_GROUP]
+        has_crc = "column_crc" in g
         done = np.asarray(g["column_done"][()], dtype=bool)
         resumed = int(done.sum())
         if resume:
@@ -254,6 +476,8 @@ def run_calibration(
             total, temps, times = _captures(backend, settings.pose, repeats, rng, shape)
             g["background_sum"][:] = total
             g["background_temperature_c"][0] = _mean_or_nan(temps)
+            if has_crc:
+                g["background_crc"][0] = _column_crc(_BACKGROUND, total, _mean_or_nan(temps), [])
             f.flush()
             g["background_done"][0] = 1
             f.flush()
@@ -268,6 +492,8 @@ def run_calibration(
                 g["column_sums"][i] = total
                 g["column_temperature_c"][i] = _mean_or_nan(temps)
                 g["column_time"][i] = times
+                if has_crc:
+                    g["column_crc"][i] = _column_crc(i, total, _mean_or_nan(temps), times)
                 f.flush()
                 g["column_done"][i] = 1  # after the column itself is on disk
                 f.flush()
@@ -325,8 +551,7 @@ def _finish(
 ) -> None:
     """Write the SensingMatrix with the calibration record beside it, then rename it over."""
     h5py = _h5py()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".h5", dir=path.parent)
-    os.close(fd)
+    tmp = _temporary(path, ".h5")
     try:
         sm.save(tmp, overwrite=True)
         with h5py.File(tmp, "r+") as f:
@@ -336,10 +561,9 @@ def _finish(
             g.create_dataset("background_temperature_c", data=np.array([bg_temp]))
             g.create_dataset("column_temperature_c", data=col_temps)
             g.create_dataset("column_time", data=col_times)
-        _fsync(Path(tmp))
-        os.replace(tmp, path)
+        _publish(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 

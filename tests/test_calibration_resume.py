@@ -3,6 +3,7 @@ SensingMatrix in HDF5; retiming H for another temperature against the model."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -19,6 +20,7 @@ from sonar_env.backends.simulated import SimulatedBackend
 from sonar_env.board import BoardBackend
 from sonar_env.board.emulator import BoardEmulator, EmulatedBoard
 from sonar_env.calibration import calibrate, model_sensing_matrix
+from sonar_env.calibration_cli import hello_dict
 from sonar_env.calibration_run import (
     CalibrationError,
     CalibrationSettings,
@@ -40,7 +42,11 @@ def _placer(backend, fail_at=None):
     def place(cell, xy):
         if cell is not None and cell == fail_at:
             raise KeyboardInterrupt
-        backend.scene = Scene() if xy is None else Scene([Cylinder(*xy)])
+        scene = Scene() if xy is None else Scene([Cylinder(*xy)])
+        if isinstance(backend, BoardBackend):
+            backend.set_scene(scene)
+        else:
+            backend.scene = scene
 
     return place
 
@@ -197,3 +203,153 @@ def test_retimed_matches_the_model_at_the_new_temperature():
     )
     with pytest.raises(ValueError, match="baseband"):
         h20.baseband(8).retimed(25.0)
+
+
+# ----------------------------------------------------------------------------- integrity
+HELLO_A = {"board_id": "00000000000000aa", "firmware": [1, 0, 0], "adc_bits": 14, "url": "/a"}
+
+
+def _rigged(rig=HELLO_A, **changes):
+    base = {"grid": GRID, "repeats": 2, "pose": Pose(), "n_tx": 4, "n_rx": 4}
+    base.update(n_samples=1024, sample_rate=200e3, rig=rig, physics={"config": {"gain": 0}})
+    base.update(changes)
+    return CalibrationSettings(**base)
+
+
+def _interrupted(tmp_path, settings, fail_at=3):
+    sim = _sim()
+    part = tmp_path / "part.h5"
+    with pytest.raises(KeyboardInterrupt):
+        run_calibration(sim, part, settings, _placer(sim, fail_at), progress=False)
+    return sim, part
+
+
+@pytest.mark.parametrize(
+    ("changes", "field"),
+    [
+        ({"rig": {**HELLO_A, "board_id": "00000000000000bb"}}, "board_id"),
+        ({"rig": {**HELLO_A, "firmware": [1, 1, 0]}}, "firmware"),
+        ({"rig": {**HELLO_A, "adc_bits": 12}}, r"rig\.adc_bits"),
+        ({"pose": Pose(0.0, 0.0, 0.1)}, "pose"),
+        ({"physics": {"config": {"gain": 600}}}, r"physics\.config"),
+        ({"repeats": 3}, "repeats"),
+        ({"grid": RoiGrid(2, 3, 0.0125, (0.61, 0.0))}, r"grid\.center"),
+    ],
+)
+def test_resume_refuses_a_file_from_other_settings_naming_the_field(tmp_path, changes, field):
+    sim, part = _interrupted(tmp_path, _rigged())
+    with pytest.raises(CalibrationError, match=rf"other settings \({field}: .* in the file, "):
+        run_calibration(sim, part, _rigged(**changes), _placer(sim), resume=True, progress=False)
+    # The port's name is not the board: the same board on another pty resumes.
+    moved = _rigged(rig={**HELLO_A, "url": "/dev/pts/9", "baud": 115200})
+    done = run_calibration(sim, part, moved, _placer(sim), resume=True, progress=False)
+    assert done.resumed == 3 and done.measured == GRID.n_cells - 3
+
+
+def test_a_finished_file_is_checked_as_strictly(tmp_path):
+    sim = _sim()
+    out = tmp_path / "H.h5"
+    run_calibration(sim, out, _rigged(), _placer(sim), progress=False)
+    before = out.read_bytes()
+    with pytest.raises(CalibrationError, match=r"repeats: 2 in the file, 3 now"):
+        run_calibration(sim, out, _rigged(repeats=3), _placer(sim), resume=True, progress=False)
+    other = _rigged(rig={**HELLO_A, "board_id": "00000000000000bb"})
+    with pytest.raises(CalibrationError, match="board_id"):
+        run_calibration(sim, out, other, _placer(sim), resume=True, progress=False)
+    again = run_calibration(sim, out, _rigged(), _placer(sim), resume=True, progress=False)
+    assert again.finished_before and again.measured == 0
+    assert out.read_bytes() == before  # nothing rewritten
+
+
+def test_a_flipped_column_or_a_fake_done_flag_is_caught(tmp_path):
+    sim, part = _interrupted(tmp_path, _rigged(), fail_at=4)
+    pristine = part.read_bytes()
+    with h5py.File(part, "r+") as f:
+        f["calibration/column_sums"][1, 100] += 2.0**-20  # one flipped mantissa bit
+    with pytest.raises(CalibrationError, match=r"column 1 marked measured fail their checksum"):
+        run_calibration(sim, part, _rigged(), _placer(sim), resume=True, progress=False)
+    part.write_bytes(pristine)
+    with h5py.File(part, "r+") as f:
+        f["calibration/column_done"][5] = 1  # never measured
+    with pytest.raises(CalibrationError, match="column 5 marked measured"):
+        run_calibration(sim, part, _rigged(), _placer(sim), resume=True, progress=False)
+    part.write_bytes(pristine)
+    with h5py.File(part, "r+") as f:
+        f["calibration/background_sum"][7] = 1.0
+    with pytest.raises(CalibrationError, match="the background"):
+        run_calibration(sim, part, _rigged(), _placer(sim), resume=True, progress=False)
+    part.write_bytes(pristine)
+    done = run_calibration(sim, part, _rigged(), _placer(sim), resume=True, progress=False)
+    assert done.resumed == 4
+
+
+def test_orphan_temporaries_are_removed_and_files_get_the_umask(tmp_path):
+    out = tmp_path / "H.h5"
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        text=True,
+        capture_output=True,
+        check=True,
+    )
+    orphans = [
+        tmp_path / f".H.h5.{dead.stdout.strip()}.abcd1234.h5",  # killed in the final write
+        tmp_path / f".H.h5.{dead.stdout.strip()}.efgh5678.tmp",  # killed creating the file
+        tmp_path / ".H.h5.ijkl9012.h5",  # an older sonar-env's (no pid)
+    ]
+    live = tmp_path / f".H.h5.{os.getppid()}.mnop3456.h5"  # a writer that still runs
+    unrelated = tmp_path / ".H.h5.notes.txt"
+    for p in [*orphans, live, unrelated]:
+        p.write_bytes(b"x" * 1000)
+    sim = _sim()
+    old = os.umask(0o027)
+    try:
+        said = []
+        run_calibration(sim, out, _rigged(), _placer(sim), progress=False, log=said.append)
+    finally:
+        os.umask(old)
+    assert not any(p.exists() for p in orphans) and live.exists() and unrelated.exists()
+    assert sum("removed" in line for line in said) == 3
+    assert out.stat().st_mode & 0o777 == 0o640
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["H.h5", live.name, unrelated.name])
+
+
+def _cli_calibrate(port, out, *extra):
+    cmd = [sys.executable, "-m", "sonar_env.cli", "calibrate", "--motion", "sim", "--port", port]
+    cmd += ["--repeats", "2", "--roi", "2,2,0.0125,0.6,0", "--no-progress", "--out", str(out)]
+    return subprocess.run([*cmd, *extra], capture_output=True, text=True, timeout=300)
+
+
+def test_cli_resume_on_another_board_is_one_line_and_the_scene_comes_back(tmp_path):
+    scene = Scene([Cylinder(0.5, 0.1), Cylinder(0.7, -0.1)])
+    part = tmp_path / "H.h5"
+    with BoardEmulator(EmulatedBoard(noise_free=True, seed=5, scene=scene)) as a:
+        with BoardBackend(a.port) as board:
+            # What `calibrate` measures with, cut short at cell 2.
+            settings = CalibrationSettings(
+                RoiGrid(2, 2, 0.0125, (0.6, 0.0)),
+                2,
+                Pose(),
+                4,
+                4,
+                1024,
+                200e3,
+                rig=hello_dict(board),
+                physics={"config": dataclasses.asdict(board.configuration())},
+            )
+            with pytest.raises(KeyboardInterrupt):
+                run_calibration(board, part, settings, _placer(board, 2), progress=False)
+        with BoardEmulator(EmulatedBoard(noise_free=True, seed=5, board_id=0x1234)) as b:
+            r = _cli_calibrate(b.port, part, "--resume")
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and "board_id" in lines[0] and '"0000000000001234" now' in lines[0]
+        fresh = tmp_path / "fresh.h5"
+        a.board.scene = scene  # the interrupted run above left its pole
+        r = _cli_calibrate(a.port, fresh)
+        assert r.returncode == 0, r.stderr
+        assert a.board.scene == scene  # calibration put the user's scene back
+        r = _cli_calibrate(a.port, fresh, "--resume", "--repeats", "3")
+        assert r.returncode == 2 and "repeats: 2 in the file, 3 now" in r.stderr
+        assert "wrote" not in r.stdout
+        r = _cli_calibrate(a.port, fresh, "--resume")
+        assert r.returncode == 0 and "already a finished calibration" in r.stdout
