@@ -32,6 +32,8 @@ from sonar_env.board import (
 )
 from sonar_env.board.emulator import DEFAULT_SCENE, BoardEmulator, EmulatedBoard
 from sonar_env.board.faults import FaultSpec
+from sonar_env.board.messages import ErrorCode
+from sonar_env.board.protocol import Frame, MessageType
 
 BOARD_ID = 0x5EED_0000_0000_0001
 
@@ -423,3 +425,62 @@ def test_a_board_backend_refuses_pickle_and_copy(emulator: BoardEmulator) -> Non
         env = gym.make(sonar_env.ENV_ID_V1, backend=bb, reward="infogain", randomize=False)
         with pytest.raises(TypeError, match=f"BoardBackend cannot be pickled.*{emulator.port}"):
             pickle.dumps(env)
+
+
+class _Replayer(BoardEmulator):
+    """Keeps the DATA frames of one connection and sends them again, verbatim, before the
+    fresh reply on a later one: a stale buffer, or a line that echoes an old session."""
+
+    def __init__(self, board: EmulatedBoard) -> None:
+        super().__init__(board)
+        self.kept: list[bytes] = []
+        self.replay = False
+        self._keep = False
+
+    def _send(self, frame: Frame) -> bool:
+        if self.replay and frame.type == MessageType.DATA and self.kept:
+            for data in self.kept:
+                self._write(data)
+            self.kept = []
+        self._keep = not self.replay and frame.type == MessageType.DATA
+        return super()._send(frame)
+
+    def _write(self, data: bytes) -> None:
+        if self._keep:
+            self.kept.append(data)
+        super()._write(data)
+
+
+def test_frames_of_an_earlier_connection_are_refused() -> None:
+    emu = _Replayer(EmulatedBoard(board_id=BOARD_ID, noise_free=True, scene=Scene([(0.6, 0.0)])))
+    emu.start()
+    try:
+        with BoardBackend(emulator_port := emu.port) as bb:
+            first = bb.acquire(Pose()).echoes
+        assert len(emu.kept) == 16  # one capture's chunks, as they went on the wire
+        emu.board.scene = Scene([(0.5, 0.1)])
+        emu.replay = True
+        with BoardBackend(emulator_port) as bb:
+            # Same requests, same sequence numbers, capture id 1 again: only the session
+            # (the HELLO nonce seeding every CRC) tells the old chunks from the new.
+            got = bb.acquire(Pose())
+            assert got.meta["capture_id"] == 1 and got.meta["seq"] == 3
+            assert bb.rejected_frames >= 16
+        fresh = SimulatedBackend(Scene([(0.5, 0.1)])).acquire(Pose()).echoes
+        assert np.array_equal(got.echoes, fresh) and not np.array_equal(got.echoes, first)
+    finally:
+        emu.stop()
+
+
+def test_a_hostile_set_scene_is_refused_and_the_emulator_serves_on(
+    emulator: BoardEmulator,
+) -> None:
+    with BoardBackend(emulator.port) as bb:
+        deep = ("[" * 5000 + "]" * 5000).encode()  # a RecursionError once, in serve()
+        with pytest.raises(BoardCommandError, match=r"BAD_SCENE.*nests deeper") as err:
+            bb.request(MessageType.SET_SCENE, deep, MessageType.ACK)
+        assert err.value.code == ErrorCode.BAD_SCENE
+        with pytest.raises(BoardCommandError, match=r"BAD_SCENE.*JSON number"):
+            bb.request(MessageType.SET_SCENE, b'{"poles": [[true, 0]]}', MessageType.ACK)
+        assert bb.get_scene() == DEFAULT_SCENE
+        assert bb.acquire(Pose()).echoes.shape == (4, 4, 1024)

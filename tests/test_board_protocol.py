@@ -376,3 +376,81 @@ def test_scene_json_accepts_lists_and_poles_and_refuses_junk() -> None:
         scene_from_dict({"cylinders": [[1.0]]})
     with pytest.raises(ValueError, match="wall 0"):
         scene_from_dict({"walls": [{"start": [0, 0]}]})
+
+
+# ----------------------------------------------------------------------------- sessions
+def test_a_session_seeds_the_crc_and_tells_connections_apart() -> None:
+    import struct
+    import zlib
+
+    from sonar_env.board.protocol import session_seed
+
+    data = Frame(MessageType.DATA, 3, b"\x01\x00\x00\x00" + bytes(30))
+    raw = cobs_decode(encode(data, session=0xDEADBEEF)[1:-1])
+    # The seed is the CRC of the nonce's bytes: a firmware feeds them first.
+    assert zlib.crc32(raw[:-4], session_seed(0xDEADBEEF)) == zlib.crc32(
+        struct.pack("<I", 0xDEADBEEF) + raw[:-4]
+    )
+    packet = encode(data, session=0xDEADBEEF)[1:-1]
+    got = unframe(packet, 0xDEADBEEF)
+    assert got == data and got.keyed
+    for other in (None, 0xDEADBEEE, 0):
+        with pytest.raises(FrameError, match="CRC-32 mismatch"):
+            unframe(packet, other)
+    # A plain frame in a session: only the types allowed so (READY, HELLO) pass.
+    plain = encode(Frame(MessageType.READY, 0, msg.Ready(1, 1, 2).pack()))[1:-1]
+    assert not unframe(plain, 7, frozenset({MessageType.READY})).keyed
+    with pytest.raises(FrameError, match="another session"):
+        unframe(plain, 7)
+    dec = FrameDecoder()
+    dec.session = 0xDEADBEEF
+    old = encode(data, session=0x12345678)
+    assert dec.feed(old + encode(data, session=0xDEADBEEF)) == [data] and dec.rejected == 1
+    with pytest.raises(ValueError, match="u32"):
+        session_seed(1 << 32)
+
+
+def test_the_emulator_keys_its_replies_to_the_hello_nonce() -> None:
+    from sonar_env.board.emulator import EmulatedBoard
+
+    board = EmulatedBoard(noise_free=True)
+    assert board.session is None
+    reply = board.handle(Frame(MessageType.HELLO, 1, msg.pack_nonce(0xCAFE)))
+    assert board.session == 0xCAFE and msg.Hello.unpack(reply[0].payload).protocol_minor == 1
+    assert board.handle(Frame(MessageType.HELLO, 2, b""))[0].type == MessageType.HELLO_REPLY
+    assert board.session is None  # a 1.0 host: plain CRCs
+    err = board.handle(Frame(MessageType.HELLO, 3, b"abc"))[0]
+    assert err.type == MessageType.ERROR
+    assert msg.ErrorReply.unpack(err.payload).code == msg.ErrorCode.BAD_LENGTH
+    board.handle(Frame(MessageType.HELLO, 4, msg.pack_nonce(5)))
+    board.reset()
+    assert board.session is None  # a reset ends the session
+
+
+def test_the_emulator_answers_every_frame_and_never_raises() -> None:
+    from sonar_env.board.emulator import EmulatedBoard
+
+    board = EmulatedBoard(noise_free=True)
+    deep = ("[" * 5000 + "]" * 5000).encode()
+    for payload in (deep, b"\xff\xfe", b'{"cylinders": [[true, 1]]}', b"{" * 16000):
+        (reply,) = board.handle(Frame(MessageType.SET_SCENE, 9, payload))
+        assert reply.type == MessageType.ERROR
+        assert msg.ErrorReply.unpack(reply.payload).code == msg.ErrorCode.BAD_SCENE
+    rng = np.random.default_rng(3)
+    for kind in [*MessageType, 0x07, 0x1F]:
+        for size in (0, 1, 3, 8, 9, 24, 200):
+            frames = board.handle(Frame(int(kind), 1, rng.bytes(size)))
+            assert all(isinstance(f, Frame) for f in frames)
+
+
+def test_the_wire_examples_in_the_protocol_document_are_what_encode_sends() -> None:
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[1] / "docs" / "board-protocol.md").read_text()
+    wires = [line.split(":", 1)[1].split() for line in doc.splitlines() if line.startswith("wire:")]
+    hello = encode(Frame(MessageType.HELLO, 1, b""))
+    ready = encode(Frame(MessageType.READY, 0, msg.Ready(1, 1, 2).pack()))
+    assert [bytes.fromhex("".join(w)) for w in wires] == [hello, ready]
+    from sonar_env.board.protocol import PROTOCOL_MINOR
+
+    assert doc.splitlines()[0].endswith(f"version 1.{PROTOCOL_MINOR}")

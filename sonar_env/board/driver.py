@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import math
 import os
+import secrets
 import select
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass
 from typing import Any, NoReturn, SupportsIndex, cast
@@ -31,6 +33,7 @@ from sonar_env.board.errors import (
     BoardDisconnected,
     BoardError,
     BoardProtocolError,
+    BoardProtocolWarning,
     BoardRigMismatch,
     BoardTimeout,
     BoardUnsupported,
@@ -168,6 +171,7 @@ class BoardBackend(AcquisitionBackend):
         self._port: serial.SerialBase | None = None
         self._fd: int | None = None
         self._trickling = False
+        self._session: int | None = None  # this connection's HELLO nonce (protocol 1.1)
         self._seq = 0
         self._last_capture_id = 0
         self._pose_sent: Pose | None = None
@@ -192,6 +196,14 @@ class BoardBackend(AcquisitionBackend):
     def is_emulator(self) -> bool:
         """True when the HELLO says this is the emulator (SET_POSE etc. are served)."""
         return self.hello.is_emulator
+
+    @property
+    def rejected_frames(self) -> int:
+        """Frames received and dropped since open: corrupt, or of an earlier connection.
+
+        A frame of another session fails this one's CRC, as a corrupt one does.
+        """
+        return self._decoder.rejected
 
     @property
     def board_id(self) -> str:
@@ -334,6 +346,18 @@ class BoardBackend(AcquisitionBackend):
         self._apply_hello(hello)
         self._after_reset()
 
+    def _restart_session(self) -> None:
+        """After the board's READY: a new session (the reset ended it), then the configuration."""
+        hello = msg.Hello.unpack(self._hello_exchange())
+        if hello.board_id != self.hello.board_id:
+            raise BoardProtocolError(
+                f"a different board ({hello.board_id:016x}, not {self.hello.board_id:016x}) "
+                f"answered on {self.url} after a reset: check which board is plugged in, then "
+                "open a new BoardBackend"
+            )
+        self._apply_hello(hello)
+        self._after_reset()
+
     def _after_reset(self) -> None:
         """Forget what a board reset lost; put the user's configuration back."""
         self._restarted = False
@@ -342,8 +366,22 @@ class BoardBackend(AcquisitionBackend):
         if self._config_set is not None:
             self._apply_config(self._config_set)
 
+    def _hello_payload(self) -> bytes:
+        return b"" if self._session is None else msg.pack_nonce(self._session)
+
     def _hello_exchange(self) -> bytes:
-        seqs = {self._send(MessageType.HELLO, b"")}
+        """HELLO with a fresh nonce: this connection's session (protocol 1.1, section 5.1).
+
+        Until the reply, the decoder takes the session's frames and, with the plain CRC,
+        READY, HELLO_REPLY and ERROR: a 1.0 board answers plain. A plain reply of a 1.1
+        board cannot be an answer to this HELLO (those are keyed): it is stale.
+        """
+        self._session = secrets.randbits(32)
+        self._decoder.session = self._session
+        self._decoder.plain = frozenset(
+            {MessageType.READY, MessageType.HELLO_REPLY, MessageType.ERROR}
+        )
+        seqs = {self._send(MessageType.HELLO, self._hello_payload())}
         deadline = time.monotonic() + self.timeout
         tries, free_resend = 1, False
         while True:
@@ -355,7 +393,7 @@ class BoardBackend(AcquisitionBackend):
                     tries += 1
                     self.stats.retries += 1
                 free_resend = False
-                seqs.add(self._send(MessageType.HELLO, b""))
+                seqs.add(self._send(MessageType.HELLO, self._hello_payload()))
                 deadline = time.monotonic() + self.timeout
                 continue
             if frame.type == MessageType.READY:
@@ -369,10 +407,37 @@ class BoardBackend(AcquisitionBackend):
                 self.stats.stale_frames += 1
                 continue
             if frame.type == MessageType.ERROR:
+                if not frame.keyed and self._session is not None:
+                    err = msg.ErrorReply.unpack(frame.payload)
+                    if err.code == ErrorCode.BAD_LENGTH and err.request == MessageType.HELLO:
+                        # Firmware 1.0 with exact payload sizes: HELLO as 1.0 knows it.
+                        self._legacy_session()
+                        seqs.add(self._send(MessageType.HELLO, b""))
+                        continue
                 self._raise_error(frame, MessageType.HELLO)
             if frame.type == MessageType.HELLO_REPLY:
-                return frame.payload
+                if frame.keyed or self._session is None:
+                    break
+                if msg.Hello.unpack(frame.payload).protocol_minor == 0:
+                    self._legacy_session()  # a 1.0 board ignores the nonce
+                    break
+                self.stats.stale_frames += 1
+                continue
             self.stats.stale_frames += 1
+        # From here on only READY (sent after a reset, before any session) may be plain.
+        self._decoder.plain = frozenset({MessageType.READY})
+        return frame.payload
+
+    def _legacy_session(self) -> None:
+        """Talk to a protocol 1.0 board: no session, so no defence against old frames."""
+        warnings.warn(
+            f"the board on {self.url} speaks protocol 1.0: frames from an earlier connection "
+            "cannot be told from this one's; update the firmware to 1.1",
+            BoardProtocolWarning,
+            stacklevel=4,
+        )
+        self._session = None
+        self._decoder.session = None
 
     def _check_ready(self, frame: Frame) -> None:
         try:
@@ -447,7 +512,9 @@ class BoardBackend(AcquisitionBackend):
     def _send(self, kind: MessageType, payload: bytes) -> int:
         assert self._port is not None
         seq = self._next_seq()
-        data = encode(Frame(kind, seq, payload))
+        # HELLO starts (or restates) the session, so the board can read it with any key.
+        session = None if kind == MessageType.HELLO else self._session
+        data = encode(Frame(kind, seq, payload), session)
         try:
             self._port.write(data)
         except serial.SerialTimeoutException as exc:
@@ -587,9 +654,13 @@ class BoardBackend(AcquisitionBackend):
         for attempt in range(self.retries + 1):
             if attempt:
                 self.stats.retries += 1
+            if self._restarted and kind != MessageType.HELLO:
+                self._restart_session()  # the board reset: its session is gone
             seq = self._send(kind, payload)
             deadline = time.monotonic() + self.timeout
             while (frame := self._next_frame(deadline)) is not None:
+                if self._restarted and kind != MessageType.HELLO:
+                    break  # a READY: the request died with the session; send it again
                 if frame.seq != seq:
                     self.stats.stale_frames += 1
                     continue
@@ -664,7 +735,9 @@ class BoardBackend(AcquisitionBackend):
         applied = msg.Config.unpack(
             self._request(MessageType.CONFIGURE, config.pack(), MessageType.CONFIG)
         )
-        hello = msg.Hello.unpack(self._request(MessageType.HELLO, b"", MessageType.HELLO_REPLY))
+        hello = msg.Hello.unpack(
+            self._request(MessageType.HELLO, self._hello_payload(), MessageType.HELLO_REPLY)
+        )
         self._apply_hello(hello)
         return applied
 
@@ -727,7 +800,7 @@ class BoardBackend(AcquisitionBackend):
 
     def _acquire(self, pose: Pose | None, tx: int, key: int | None) -> Acquisition:
         if self._restarted:
-            self._after_reset()
+            self._restart_session()
         if pose is not None and self.is_emulator and pose != self._pose_sent:
             self.request(
                 MessageType.SET_POSE,
@@ -785,9 +858,9 @@ class BoardBackend(AcquisitionBackend):
                 owed = max(1, count - len(chunks)) * frame_bytes
                 frame = self._next_frame(deadline, owed)
                 if self._restarted:
-                    # The board reset under the capture (READY): it lost the request and
-                    # its configuration. Put the configuration back and fire again.
-                    self._after_reset()
+                    # The board reset under the capture (READY): it lost the request, the
+                    # session and its configuration. Put them back and fire again.
+                    self._restart_session()
                     header = None
                     break
                 if frame is not None:

@@ -150,6 +150,8 @@ class EmulatedBoard:
         self.gain_centidb = 0
         self.captures = 0
         self.bad_frames = 0
+        # A reset ends the connection's session: READY and the next HELLO are plain.
+        self.session: int | None = None
         self._held: tuple[int, int, int, NDArray[np.int16]] | None = None  # id, tx, n_tx, samples
         self._boot = time.monotonic()
 
@@ -223,6 +225,10 @@ class EmulatedBoard:
             return handler(self, frame)
         except FrameError as exc:
             return [self._error(frame, ErrorCode.BAD_LENGTH, str(exc))]
+        except Exception as exc:
+            # The reference firmware never dies of a frame: whatever one does is answered
+            # with an ERROR, and the next is served.
+            return [self._error(frame, ErrorCode.BAD_VALUE, f"{type(exc).__name__}: {exc}")]
 
     def _error(self, frame: Frame, code: ErrorCode, text: str) -> Frame:
         return Frame(MessageType.ERROR, frame.seq, msg.ErrorReply(code, frame.type, text).pack())
@@ -231,6 +237,14 @@ class EmulatedBoard:
         return [Frame(MessageType.ACK, frame.seq, bytes([frame.type]))]
 
     def _on_hello(self, frame: Frame) -> list[Frame]:
+        # 1.1: a 4-byte nonce starts this connection's session (the reply is keyed with it);
+        # an empty HELLO is a 1.0 host's: no session, plain CRCs.
+        if len(frame.payload) not in (0, msg.HELLO_NONCE_SIZE):
+            raise FrameError(
+                f"HELLO payload must be empty or a {msg.HELLO_NONCE_SIZE}-byte nonce, got "
+                f"{len(frame.payload)} bytes"
+            )
+        self.session = msg.unpack_nonce(frame.payload) if frame.payload else None
         return [Frame(MessageType.HELLO_REPLY, frame.seq, self.hello().pack())]
 
     def _on_configure(self, frame: Frame) -> list[Frame]:
@@ -467,6 +481,7 @@ class BoardEmulator:
     def serve(self) -> None:
         """Serve until :meth:`stop` (or a ``disconnect_after`` fault); call after :meth:`open`."""
         decoder = FrameDecoder()
+        decoder.plain = frozenset({MessageType.HELLO})  # a host may start a session anew
         poller = select.poll()
         poller.register(self._master, select.POLLIN)
         connected = False
@@ -496,7 +511,12 @@ class BoardEmulator:
                     continue  # the host went away between poll and read
                 raise
             bad_before = decoder.rejected
-            for frame in decoder.feed(data):
+            for packet in decoder.packets(data):
+                # Each packet under the session its predecessor (a HELLO) left.
+                decoder.session = self.board.session
+                frame = decoder.take(packet)
+                if frame is None:
+                    continue
                 for reply in self.board.handle(frame):
                     if not self._send(reply):
                         break
@@ -509,7 +529,8 @@ class BoardEmulator:
         fate = self.faults.fate()
         if fate is FrameFate.SILENT:
             return True
-        data = self.faults.mangle(encode(frame))
+        session = None if frame.type == MessageType.READY else self.board.session
+        data = self.faults.mangle(encode(frame, session))
         if fate is FrameFate.DISCONNECT:
             self._write(data[: len(data) // 2])
             self.unplug()

@@ -53,3 +53,7 @@ class BoardUnsupported(BoardCommandError):
 
 class BoardRigMismatch(BoardError, ValueError):
     """The board's rig (HELLO) does not match the sensing matrix or configuration in use."""
+
+
+class BoardProtocolWarning(UserWarning):
+    """The board speaks an older minor version: the link works with less protection."""

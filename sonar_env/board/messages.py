@@ -50,6 +50,25 @@ class ResetCause(IntEnum):
     SOFTWARE = 4
 
 
+#: Bytes of the nonce a 1.1 host sends in HELLO (u32, little-endian).
+HELLO_NONCE_SIZE = 4
+
+
+def pack_nonce(nonce: int) -> bytes:
+    """HELLO's request payload in protocol 1.1: the connection's u32 nonce."""
+    return struct.pack("<I", nonce)
+
+
+def unpack_nonce(payload: bytes) -> int:
+    """The nonce of a 1.1 HELLO request.
+
+    Raises:
+        FrameError: If the payload is not four bytes.
+    """
+    _check_size("HELLO request", payload, HELLO_NONCE_SIZE)
+    return int(struct.unpack("<I", payload)[0])
+
+
 def _check_size(name: str, payload: bytes, size: int) -> None:
     if len(payload) != size:
         raise FrameError(f"{name} payload must be {size} bytes, got {len(payload)}")

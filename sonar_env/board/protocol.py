@@ -17,6 +17,13 @@ nothing, hence the CRC, the length and the sequence number (a stale or repeated 
 never taken for a new one). A zero is sent before and after each frame: garbage on the line
 then ends at the next frame's leading zero and costs no frame.
 
+Sessions (protocol 1.1): the host's HELLO carries a 32-bit nonce, new for every
+connection; from then on both sides seed every frame's CRC-32 with it (the CRC of the
+nonce's four bytes, then the frame). A frame of an earlier connection, whose sequence
+number and capture id may well repeat this one's, then fails the CRC and is dropped like a
+corrupt one. READY (sent before any session) and HELLO (which starts one) keep the plain
+CRC. :func:`session_seed` gives the seed; ``encode``/``unframe`` take the session.
+
 :func:`decode` is the framer: ``decode(buffer) -> (frame | None, consumed)``, as pymodbus'
 framers are, so it is tested whole, split, byte by byte, with garbage around and inside.
 :class:`FrameDecoder` keeps the receive buffer (bounded) and counts what it drops.
@@ -26,7 +33,7 @@ from __future__ import annotations
 
 import struct
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
@@ -37,8 +44,9 @@ from sonar_env.board.errors import FrameError
 
 #: Protocol major version carried in every frame's first byte (bits 7-6).
 PROTOCOL_VERSION = 1
-#: Minor version, reported in HELLO and READY: additions that old hosts can ignore.
-PROTOCOL_MINOR = 0
+#: Minor version, reported in HELLO and READY: additions that old hosts can ignore
+#: (1: the HELLO nonce and the session-seeded CRC, docs/board-protocol.md section 5.1).
+PROTOCOL_MINOR = 1
 #: Largest payload either side sends (a DATA chunk is 16 + 2 x 1024 bytes by default).
 MAX_PAYLOAD = 16384
 #: Bytes of header before the payload: version/type, sequence, length.
@@ -92,11 +100,14 @@ class Frame:
         type: The message type (a :class:`MessageType` value, or an unknown id as an int).
         seq: Sequence number, 0..65535.
         payload: The payload bytes.
+        keyed: Set on a decoded frame whose CRC was seeded with the session's nonce
+            (False for one with the plain CRC); not part of equality.
     """
 
     type: int
     seq: int
     payload: bytes = b""
+    keyed: bool = field(default=False, compare=False)
 
     def __post_init__(self) -> None:
         if not 0 <= self.type < 0x40:
@@ -180,27 +191,60 @@ def cobs_decode(packet: bytes) -> bytes:
 
 
 # ----------------------------------------------------------------------------- frames
-def encode(frame: Frame) -> bytes:
-    """The bytes of ``frame`` on the wire, delimiters included."""
+def session_seed(nonce: int) -> int:
+    """The CRC-32 every frame of the session with ``nonce`` starts from.
+
+    Equal to the CRC of the nonce's four little-endian bytes followed by the frame, so the
+    firmware computes it by feeding those bytes first (docs/board-protocol.md, 5.1).
+
+    Raises:
+        ValueError: If ``nonce`` is not a u32.
+    """
+    if not 0 <= nonce <= 0xFFFFFFFF:
+        raise ValueError(f"a session nonce is a u32, got {nonce}")
+    return zlib.crc32(struct.pack("<I", nonce))
+
+
+def encode(frame: Frame, session: int | None = None) -> bytes:
+    """The bytes of ``frame`` on the wire, delimiters included.
+
+    Args:
+        frame: The frame.
+        session: The session's nonce (its CRC is seeded with it); None: the plain CRC.
+    """
     raw = _HEADER.pack((PROTOCOL_VERSION << 6) | frame.type, frame.seq, len(frame.payload))
     raw += frame.payload
-    raw += _CRC.pack(zlib.crc32(raw))
+    raw += _CRC.pack(zlib.crc32(raw, 0 if session is None else session_seed(session)))
     return b"\x00" + cobs_encode(raw) + b"\x00"
 
 
-def unframe(packet: bytes) -> Frame:
+def unframe(
+    packet: bytes, session: int | None = None, plain: frozenset[int] = frozenset()
+) -> Frame:
     """Parse one COBS packet (the bytes between two zeros) into a frame.
 
+    Args:
+        packet: The bytes between two zeros.
+        session: The session's nonce: the CRC must be seeded with it. None: the plain CRC.
+        plain: Message types also taken with the plain CRC in a session (READY, HELLO).
+
     Raises:
-        FrameError: On bad COBS, a short frame, a length that disagrees, a CRC mismatch or
-            another protocol version; the message says which.
+        FrameError: On bad COBS, a short frame, a length that disagrees, a CRC mismatch
+            (corruption, or a frame of another session) or another protocol version; the
+            message says which.
     """
     raw = cobs_decode(packet)
     if len(raw) < HEADER_SIZE + CRC_SIZE:
         raise FrameError(f"frame of {len(raw)} bytes is shorter than header + CRC (9)")
     (crc,) = _CRC.unpack_from(raw, len(raw) - CRC_SIZE)
-    if zlib.crc32(memoryview(raw)[: len(raw) - CRC_SIZE]) != crc:
-        raise FrameError("CRC-32 mismatch")
+    body = memoryview(raw)[: len(raw) - CRC_SIZE]
+    keyed = session is not None and zlib.crc32(body, session_seed(session)) == crc
+    # In a session only the types in ``plain`` may carry the plain CRC (READY, HELLO).
+    allowed = session is None or raw[0] & 0x3F in plain
+    if not keyed and not (allowed and zlib.crc32(body) == crc):
+        raise FrameError(
+            "CRC-32 mismatch" if session is None else "CRC-32 mismatch (or another session's frame)"
+        )
     version_type, seq, length = _HEADER.unpack_from(raw)
     if length != len(raw) - HEADER_SIZE - CRC_SIZE:
         raise FrameError(
@@ -210,7 +254,7 @@ def unframe(packet: bytes) -> Frame:
         raise FrameError(
             f"frame of protocol version {version_type >> 6}, this side speaks {PROTOCOL_VERSION}"
         )
-    return Frame(version_type & 0x3F, seq, raw[HEADER_SIZE : len(raw) - CRC_SIZE])
+    return Frame(version_type & 0x3F, seq, raw[HEADER_SIZE : len(raw) - CRC_SIZE], keyed)
 
 
 def decode(
@@ -247,6 +291,9 @@ class FrameDecoder:
 
     Attributes:
         max_payload: Longest payload accepted (sets the buffer bound).
+        session: The session's nonce once a HELLO set one (frames' CRCs are seeded with
+            it); None: the plain CRC (before HELLO, or a 1.0 peer).
+        plain: Message types taken with the plain CRC during a session.
         frames: Good frames decoded so far.
         rejected: Packets dropped as malformed (COBS, length, CRC, version).
         dropped_bytes: Bytes dropped, in rejected packets and over-long runs.
@@ -254,6 +301,8 @@ class FrameDecoder:
 
     def __init__(self, max_payload: int = MAX_PAYLOAD) -> None:
         self.max_payload = max_payload
+        self.session: int | None = None
+        self.plain: frozenset[int] = frozenset()
         self._limit = max_encoded_size(max_payload)
         self._buffer = bytearray()
         self.frames = 0
@@ -271,26 +320,24 @@ class FrameDecoder:
 
     def feed(self, data: bytes) -> list[Frame]:
         """Add received bytes; return the frames they complete, in order."""
+        return [f for f in map(self.take, self.packets(data)) if f is not None]
+
+    def packets(self, data: bytes) -> list[bytes]:
+        """Add received bytes; return the packets they complete, for :meth:`take` in order.
+
+        A receiver whose session changes with a frame (HELLO) takes each packet after
+        acting on the one before, so the next is checked against the new session.
+        """
         buf = self._buffer
         buf += data
-        out: list[Frame] = []
+        out: list[bytes] = []
         start = 0
         while True:
             end = buf.find(0, start)
             if end < 0:
                 break
             if end > start:
-                try:
-                    frame = unframe(bytes(buf[start:end]))
-                except FrameError:
-                    self.rejected += 1
-                    self.dropped_bytes += end - start
-                else:
-                    if len(frame.payload) <= self.max_payload:
-                        out.append(frame)
-                        self.frames += 1
-                    else:
-                        self.rejected += 1
+                out.append(bytes(buf[start:end]))
             start = end + 1
         del buf[:start]
         if len(buf) > self._limit:
@@ -298,3 +345,17 @@ class FrameDecoder:
             self.dropped_bytes += len(buf)
             buf.clear()
         return out
+
+    def take(self, packet: bytes) -> Frame | None:
+        """The frame in one packet under the current session, or None (counted) if bad."""
+        try:
+            frame = unframe(packet, self.session, self.plain)
+        except FrameError:
+            self.rejected += 1
+            self.dropped_bytes += len(packet)
+            return None
+        if len(frame.payload) > self.max_payload:
+            self.rejected += 1
+            return None
+        self.frames += 1
+        return frame
