@@ -567,6 +567,19 @@ def _finish(
         raise
 
 
+def load_calibration_settings(path: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The settings a calibration file records (its rig, ROI, ...), or None if it has none."""
+    p = Path(path)
+    if p.suffix.lower() not in (".h5", ".hdf5"):
+        return None
+    h5py = _h5py()
+    with h5py.File(p, "r") as f:
+        g = f.get(_GROUP)
+        if g is None or "settings" not in g.attrs:
+            return None
+        return _stored_settings(p, f)
+
+
 def load_background(path: str | os.PathLike[str]) -> NDArray[np.float64] | None:
     """The empty-scene capture kept with a calibration file, or None if it has none."""
     p = Path(path)

@@ -122,3 +122,44 @@ def test_replay_keeps_the_callers_generator_in_step(tmp_path):
     replay_rng = np.random.default_rng(9)
     ReplayBackend(path).acquire(START, replay_rng)
     assert live_rng.integers(1 << 30) == replay_rng.integers(1 << 30)
+
+
+def _board_recording(path, rig=None):
+    from sonar_env.calibration_cli import hello_dict
+
+    board_kw = {"seed": 8} if rig is None else {"seed": 8, "rig": rig}
+    with BoardEmulator(EmulatedBoard(**board_kw)) as emu, BoardBackend(emu.port) as board:
+        writer = RecordingWriter(
+            path,
+            n_tx=4,
+            n_rx=4,
+            n_samples=1024,
+            sample_rate=200e3,
+            rig=hello_dict(board),
+            scene=board.get_scene(),
+            meta={"start_pose": [0.0, 0.0, 0.0]},
+        )
+        backend = RecordingBackend(board, writer)
+        backend.acquire(Pose())
+        writer.close()
+
+
+def test_a_replay_against_another_rigs_h_is_refused_naming_both(tmp_path):
+    from sonar_env.acoustics.rig import Rig
+    from sonar_env.backends.replay import ReplayRigMismatch
+
+    wide = Rig.paper(positions=((0.0, -0.15), (0.0, -0.05), (0.0, 0.05), (0.0, 0.15)))
+    _board_recording(tmp_path / "wide.h5", wide)
+    with pytest.raises(
+        ReplayRigMismatch,
+        match=r"recorded on board .* \(0, -15\).* but the default model H is for rig "
+        r".* \(0, -7\.5\)",
+    ) as err:
+        replay_env_kwargs(tmp_path / "wide.h5")
+    assert "positions_um" in str(err.value) and isinstance(err.value, ValueError)
+    _board_recording(tmp_path / "paper.h5")
+    kwargs, _ = replay_env_kwargs(tmp_path / "paper.h5")
+    with pytest.raises(ReplayRigMismatch, match=r"1024 samples .* 4 x 4 x 512"):
+        kwargs["backend"].check_sensing_matrix(
+            type("H", (), {"n_tx": 4, "n_rx": 4, "n_samples": 512, "sample_rate": 200e3})()
+        )

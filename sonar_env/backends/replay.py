@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from typing import Any, Literal
@@ -33,6 +34,59 @@ ReplayMode = Literal["sequential", "nearest"]
 
 class ReplayMismatch(SonarEnvError, LookupError):
     """The pose asked for is not in the recording (or the recording is used up)."""
+
+
+class ReplayRigMismatch(SonarEnvError, ValueError):
+    """The recording's rig is not the one the sensing matrix was made for."""
+
+
+#: HELLO fields that make two rigs the same for H: transducers, capture and burst.
+_RIG_FIELDS = ("positions_um", "sample_rate_hz", "n_samples", "carrier_hz", "burst_cycles")
+
+
+def hello_of_rig(rig: Any) -> dict[str, Any]:
+    """The HELLO fields of :data:`_RIG_FIELDS` a board with ``rig`` reports (JSON-ready)."""
+    return {
+        "positions_um": [[round(x * 1e6), round(y * 1e6)] for x, y in rig.positions],
+        "sample_rate_hz": round(rig.sample_rate),
+        "n_samples": int(rig.n_samples),
+        "carrier_hz": round(rig.center_frequency_hz),
+        "burst_cycles": int(rig.burst_cycles),
+    }
+
+
+def describe_rig(hello: dict[str, Any]) -> str:
+    """A rig in a few words: its transducers (cm), sample rate and samples."""
+    pos = hello.get("positions_um") or []
+    where = ", ".join(f"({x / 1e4:g}, {y / 1e4:g})" for x, y in pos)
+    name = f"board {hello['board_id']}" if hello.get("board_id") else "rig"
+    return (
+        f"{name} with {len(pos)} transducers at {where} cm, "
+        f"{hello.get('n_samples')} samples at {hello.get('sample_rate_hz')} Hz"
+    )
+
+
+def check_same_rig(recorded: dict[str, Any], other: dict[str, Any], what: str, path: Any) -> None:
+    """Refuse a replay whose recording's rig (HELLO) is not ``other``, naming both.
+
+    Only fields both describe are compared (a recording made by a backend without a HELLO
+    has none).
+
+    Raises:
+        ReplayRigMismatch: On a difference, naming both rigs and the fields.
+    """
+    diff = [
+        k
+        for k in _RIG_FIELDS
+        if k in recorded and k in other and json.dumps(recorded[k]) != json.dumps(other[k])
+    ]
+    if diff:
+        raise ReplayRigMismatch(
+            f"{path} was recorded on {describe_rig(recorded)}, but {what} is for "
+            f"{describe_rig(other)} ({', '.join(diff)} differ): replay it with a sensing "
+            "matrix calibrated on the recording's rig (record --sensing-matrix), or record "
+            "again on this rig"
+        )
 
 
 class ReplayBackend(AcquisitionBackend):
@@ -96,6 +150,21 @@ class ReplayBackend(AcquisitionBackend):
 
     def __len__(self) -> int:
         return len(self.recording)
+
+    def check_sensing_matrix(self, H: Any) -> None:
+        """Refuse a sensing matrix whose channels, samples or rate are not the recording's.
+
+        Raises:
+            ReplayRigMismatch: Naming the recording's rig and H's.
+        """
+        have = (self.n_tx, self.n_rx, self.n_samples, float(self.sample_rate))
+        want = (H.n_tx, H.n_rx, H.n_samples, float(H.sample_rate))
+        if have != want:
+            raise ReplayRigMismatch(
+                f"{self.recording.path} holds captures of {have[0]} tx x {have[1]} rx x "
+                f"{have[2]} samples at {have[3]:g} Hz, the sensing matrix is for {want[0]} x "
+                f"{want[1]} x {want[2]} at {want[3]:g} Hz: use an H of the recording's rig"
+            )
 
     @property
     def position(self) -> int:
@@ -185,19 +254,32 @@ def replay_env_kwargs(
         ``(env_kwargs, reset_options)``: ``backend`` (a sequential :class:`ReplayBackend`),
         ``reward="infogain"`` and the recorded sensing matrix and background if any;
         ``{"pose": start}``.
+
+    Raises:
+        ReplayRigMismatch: If the recording's rig (the board's HELLO) is not the rig of its
+            sensing matrix (a calibration's), or of the default model H (the paper's).
     """
     backend = ReplayBackend(path)
     meta = backend.recording.meta
+    recorded_rig = backend.rig_description or {}
     kwargs: dict[str, Any] = {"backend": backend, "reward": "infogain"}
     if meta.get("sensing_matrix"):
         from recon import SensingMatrix
-        from sonar_env.calibration_run import load_background
+        from sonar_env.calibration_run import load_background, load_calibration_settings
         from sonar_env.sensing import BASEBAND_DECIMATION
 
+        calibrated = load_calibration_settings(meta["sensing_matrix"]) or {}
+        h_rig = calibrated.get("rig") or {}
+        check_same_rig(recorded_rig, h_rig, f"its sensing matrix {meta['sensing_matrix']}", path)
         raw = SensingMatrix.load(meta["sensing_matrix"])
         kwargs["sensing_matrix"] = (
             raw.baseband(BASEBAND_DECIMATION) if raw.representation == "raw" else raw
         )
         kwargs["background"] = load_background(meta["sensing_matrix"])
+    else:
+        from sonar_env.acoustics.rig import Rig
+
+        # No H recorded: the env models the paper's rig, so the recording must be of it.
+        check_same_rig(recorded_rig, hello_of_rig(Rig.paper()), "the default model H", path)
     start = meta.get("start_pose") or [0.0, 0.0, 0.0]
     return kwargs, {"pose": Pose(*(float(v) for v in start))}
