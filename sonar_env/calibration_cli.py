@@ -23,6 +23,7 @@ import sys
 from typing import Any
 
 from recon import RoiGrid
+from sonar_env import geometry
 from sonar_env.geometry import Pose
 from sonar_env.scene import PAPER_CYLINDER_RADIUS, Cylinder, Scene
 
@@ -52,20 +53,12 @@ def parse_roi(text: str) -> RoiGrid:
 
 
 def parse_pose(text: str) -> Pose:
-    """``X,Y,HEADING_DEG`` (metres, metres, degrees) as a Pose.
+    """``X,Y,HEADING_DEG`` (metres, metres, degrees) as a Pose (see geometry.parse_pose).
 
     Raises:
         ValueError: If it is not three finite numbers.
     """
-    try:
-        x, y, h = (float(v) for v in text.split(","))
-    except ValueError:
-        raise ValueError(
-            f"--pose must be X,Y,HEADING_DEG (metres, metres, degrees), got {text!r}"
-        ) from None
-    if not all(math.isfinite(v) for v in (x, y, h)):
-        raise ValueError(f"--pose must be finite numbers, got {text!r}")
-    return Pose(x, y, math.radians(h))
+    return geometry.parse_pose(text, "--pose")
 
 
 def hello_dict(backend: Any) -> dict[str, Any]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 from collections.abc import Sequence
 from importlib import metadata
 from typing import NoReturn
@@ -111,6 +112,16 @@ def _one_line(message: str) -> str:
     return line if line.startswith("sonar-env") else f"sonar-env: error: {line}"
 
 
+def _warning_line(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    line: str | None = None,
+) -> str:
+    return f"sonar-env: warning: {' '.join(str(message).split())}\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sonar-env`` console script.
 
@@ -126,6 +137,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    if not debug:
+        # A warning is a line for the user too (errors are), not a file, a line number and
+        # the source line that raised it.
+        warnings.formatwarning = _warning_line
     try:
         args = build_parser().parse_args(argv)
         if getattr(args, "_missing", None):

@@ -92,3 +92,60 @@ class Pose:
 def wrap_angle(angle: float) -> float:
     """Wrap an angle to [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class RadiansWarning(UserWarning):
+    """A pose on the command line gave its heading in radians; degrees are the unit."""
+
+
+def _looks_like_radians(value: float) -> bool:
+    # A bare 1.5708 or 3.1416 is pi/2 or pi typed by habit (headings were radians once on
+    # `board emulate --pose`): a non-integer within 1e-3 of a multiple of pi/4.
+    quarter = value / (math.pi / 4)
+    return value != round(value) and abs(quarter - round(quarter)) * math.pi / 4 < 1e-3
+
+
+def parse_pose(text: str, option: str = "--pose") -> Pose:
+    """``X,Y,HEADING`` from the command line: metres, metres, **degrees** (CLI-wide unit).
+
+    The heading may end in ``deg``; one ending in ``rad`` is converted, with a
+    :class:`RadiansWarning`, and so is a bare heading that is a multiple of pi/4 to four
+    decimals (1.5708: radians typed by habit), which is read as degrees all the same.
+
+    Args:
+        text: The option's value.
+        option: The option's name, for the error message.
+
+    Raises:
+        ValueError: If it is not three finite numbers.
+    """
+    import warnings
+
+    parts = [p.strip() for p in text.split(",")]
+    unit = "deg"
+    if len(parts) == 3 and parts[2].lower().endswith(("deg", "rad")):
+        unit, parts[2] = parts[2][-3:].lower(), parts[2][:-3]
+    try:
+        x, y, h = (float(v) for v in parts)
+    except ValueError:
+        raise ValueError(
+            f"{option} must be X,Y,HEADING_DEG (metres, metres, degrees), got {text!r}"
+        ) from None
+    if not all(math.isfinite(v) for v in (x, y, h)):
+        raise ValueError(f"{option} must be finite numbers, got {text!r}")
+    if unit == "rad":
+        warnings.warn(
+            f"{option} {text}: headings are in degrees on every sonar-env command; "
+            f"{h}rad taken as {math.degrees(h):g} degrees",
+            RadiansWarning,
+            stacklevel=2,
+        )
+        return Pose(x, y, h)
+    if _looks_like_radians(h):
+        warnings.warn(
+            f"{option} {text}: the heading is read in degrees ({h:g} deg); if you meant "
+            f"radians, write {math.degrees(h):.4g} (or {h:g}rad)",
+            RadiansWarning,
+            stacklevel=2,
+        )
+    return Pose(x, y, math.radians(h))

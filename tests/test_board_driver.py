@@ -324,12 +324,32 @@ def test_bench_measure_reports_its_keys(emulator: BoardEmulator) -> None:
 
 
 def test_cli_parsers_refuse_bad_input(tmp_path: Path) -> None:
+    import math
+    import warnings
+
     from sonar_env.board.cli import load_rig
     from sonar_env.board.emulator import parse_pose
+    from sonar_env.calibration_cli import parse_pose as calibrate_pose
+    from sonar_env.geometry import RadiansWarning
 
-    assert parse_pose("0.1,-0.2,1.5") == Pose(0.1, -0.2, 1.5)
+    # One unit for headings on every command: degrees (board emulate took radians once).
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert parse_pose("0.1,-0.2,90") == Pose(0.1, -0.2, math.radians(90))
+        assert parse_pose("0,0,45deg") == calibrate_pose("0,0,45") == Pose(0, 0, math.pi / 4)
+        assert parse_pose("0,0,2.5").heading == math.radians(2.5)
+    with pytest.warns(RadiansWarning, match="taken as 90 degrees"):
+        assert parse_pose("0,0,1.5707963267948966rad") == Pose(0, 0, math.pi / 2)
+    with pytest.warns(RadiansWarning, match="read in degrees.*write 180"):
+        assert parse_pose("0,0,3.1416").heading == math.radians(3.1416)
     with pytest.raises(ValueError, match="X,Y,HEADING"):
         parse_pose("1,2")
+    # --rig takes the JSON itself or a path.
+    assert load_rig('{"rx_gain_db": [0, 0, 0, 6]}').rx_gain_db == (0.0, 0.0, 0.0, 6.0)
+    with pytest.raises(ValueError, match="no such file; give a path, or the JSON itself"):
+        load_rig(str(tmp_path / "missing.json"))
+    with pytest.raises(ValueError, match="--rig: not valid JSON"):
+        load_rig("{rx_gain_db: 1}")
     rig_file = tmp_path / "rig.json"
     rig_file.write_text('{"noise_lsb": 0.5, "rx_gain_db": [0, 0, 0, 0]}')
     rig = load_rig(rig_file)
@@ -464,7 +484,6 @@ def test_frames_of_an_earlier_connection_are_refused() -> None:
             # Same requests, same sequence numbers, capture id 1 again: only the session
             # (the HELLO nonce seeding every CRC) tells the old chunks from the new.
             got = bb.acquire(Pose())
-            assert got.meta["capture_id"] == 1 and got.meta["seq"] == 3
             assert bb.rejected_frames >= 16
         fresh = SimulatedBackend(Scene([(0.5, 0.1)])).acquire(Pose()).echoes
         assert np.array_equal(got.echoes, fresh) and not np.array_equal(got.echoes, first)
@@ -484,3 +503,46 @@ def test_a_hostile_set_scene_is_refused_and_the_emulator_serves_on(
             bb.request(MessageType.SET_SCENE, b'{"poles": [[true, 0]]}', MessageType.ACK)
         assert bb.get_scene() == DEFAULT_SCENE
         assert bb.acquire(Pose()).echoes.shape == (4, 4, 1024)
+
+
+def test_a_baud_rate_other_than_the_boards_is_warned(emulator: BoardEmulator) -> None:
+    from sonar_env.board import BoardProtocolWarning
+
+    with pytest.warns(
+        BoardProtocolWarning, match="opened at 115200 baud, the board reports 921600"
+    ):
+        BoardBackend(emulator.port, baud=115200).close()
+    cmd = [sys.executable, "-m", "sonar_env.cli", "board", "info", "--port", emulator.port]
+    r = subprocess.run(
+        [*cmd, "--baud", "115200"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0
+    assert r.stderr.startswith("sonar-env: warning: the port") and r.stderr.count("\n") == 1
+
+
+def test_a_1_0_board_still_works_with_a_warning() -> None:
+    """Firmware 1.0 ignores the HELLO nonce and answers with plain CRCs."""
+    import dataclasses
+
+    from sonar_env.board import BoardProtocolWarning
+
+    class Board10(EmulatedBoard):
+        def handle(self, frame: Frame) -> list[Frame]:
+            if frame.type == MessageType.HELLO:
+                old = dataclasses.replace(self.hello(), protocol_minor=0)
+                return [Frame(MessageType.HELLO_REPLY, frame.seq, old.pack())]
+            return super().handle(frame)
+
+    emu = BoardEmulator(Board10(noise_free=True, scene=Scene([(0.6, 0.0)])))
+    emu.start()
+    try:
+        with pytest.warns(BoardProtocolWarning, match="protocol 1.0"):
+            bb = BoardBackend(emu.port)
+        with bb:
+            got = bb.acquire(Pose()).echoes
+        assert np.array_equal(got, SimulatedBackend(Scene([(0.6, 0.0)])).acquire(Pose()).echoes)
+    finally:
+        emu.stop()

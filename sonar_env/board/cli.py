@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import signal
 import sys
 from pathlib import Path
@@ -21,18 +22,30 @@ from sonar_env.acoustics.medium import Medium
 from sonar_env.acoustics.rig import Rig
 
 
-def load_rig(path: str | Path) -> Rig:
+def load_rig(spec: str | Path) -> Rig:
     """A rig from a JSON object of :class:`Rig` fields (the rest: the paper's rig).
+
+    Args:
+        spec: The JSON text itself (``'{"rx_gain_db": [0, 0, 0, 6]}'``: it starts with
+            ``{``) or the path of a file holding it.
 
     Raises:
         ValueError: On an unknown field or a value the rig refuses, naming the file.
     """
+    text = str(spec)
+    inline = isinstance(spec, str) and text.lstrip().startswith("{")
+    path = "--rig" if inline else text
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(text if inline else Path(text).read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    except FileNotFoundError:
+        raise ValueError(
+            f'--rig {text}: no such file; give a path, or the JSON itself (\'{{"rx_gain_db": '
+            "[0, 0, 0, 6]}')"
+        ) from None
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: a rig file is a JSON object of Rig fields")
+        raise ValueError(f"{path}: a rig is a JSON object of Rig fields")
     known = {f.name for f in dataclasses.fields(Rig)}
     unknown = set(data) - known
     if unknown:
@@ -81,10 +94,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(0.60, 0), (0.68, 0) and (0.57, 0.07) m, the second behind the first)",
     )
     emulate.add_argument(
-        "--pose", default="0,0,0", help="bar pose X,Y,HEADING in m, m, rad (default: 0,0,0)"
+        "--pose",
+        default="0,0,0",
+        help="bar pose X,Y,HEADING_DEG in m, m, degrees, as on every command (default: 0,0,0)",
     )
     emulate.add_argument(
-        "--rig", type=Path, help="JSON of Rig fields over the paper's rig (default: the paper's)"
+        "--rig",
+        help="Rig fields over the paper's rig: inline JSON ('{\"rx_gain_db\": [0,0,0,6]}') or "
+        "the path of a JSON file (default: the paper's rig)",
     )
     emulate.add_argument(
         "--temperature", type=float, default=20.0, help="air temperature, deg C (default: 20)"
@@ -151,8 +168,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     acquire.add_argument(
         "--pose",
         default=None,
-        help="bar pose X,Y,HEADING recorded with the capture; an emulator moves its bar "
-        "there (default: none; the emulator's stays put)",
+        help="bar pose X,Y,HEADING_DEG (m, m, degrees) recorded with the capture; an "
+        "emulator moves its bar there (default: none; the emulator's stays put)",
     )
     acquire.set_defaults(_board=_acquire)
 
@@ -233,7 +250,7 @@ def _acquire(args: argparse.Namespace) -> int:
     print(
         f"saved capture {acq.meta['capture_id']} of board {acq.meta['board_id']} "
         f"({acq.echoes.shape[0]}x{acq.echoes.shape[1]}x{acq.echoes.shape[2]}) at pose "
-        f"({p.x:g}, {p.y:g}, {p.heading:g}) to {args.out}"
+        f"({p.x:g}, {p.y:g}, {math.degrees(p.heading):g} deg) to {args.out}"
     )
     return 0
 

@@ -343,6 +343,15 @@ class BoardBackend(AcquisitionBackend):
                 f"{self.url} after reconnecting: check which board is plugged in, then open a "
                 "new BoardBackend"
             )
+        if hello.baud != self.baud and not hasattr(self, "hello"):
+            # A USB CDC port ignores the rate, a real UART garbles every frame: say which.
+            warnings.warn(
+                f"the port {self.url} was opened at {self.baud} baud, the board reports "
+                f"{hello.baud}: on a real UART nothing will get through (pass "
+                f"--baud {hello.baud}); a USB CDC port or a pty ignores the rate",
+                BoardProtocolWarning,
+                stacklevel=3,
+            )
         self._apply_hello(hello)
         self._after_reset()
 

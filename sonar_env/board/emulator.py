@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import errno
-import math
 import os
 import select
 import termios
@@ -26,6 +25,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from sonar_env import geometry
 from sonar_env.acoustics.medium import Medium
 from sonar_env.acoustics.physics import PhysicsModel
 from sonar_env.acoustics.rig import Rig
@@ -578,16 +578,11 @@ class BoardEmulator:
 
 
 def parse_pose(text: str) -> Pose:
-    """Parse ``"X,Y,HEADING"`` (metres, metres, radians).
+    """Parse ``"X,Y,HEADING"``: metres, metres, degrees, as on every sonar-env command.
+
+    The heading was radians here before; ``1.5708rad`` is still taken (with a warning).
 
     Raises:
         ValueError: If it is not three finite numbers.
     """
-    parts = text.split(",")
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise ValueError(f"--pose must be X,Y,HEADING (metres, metres, radians), got {text!r}")
-    return Pose(*values)
+    return geometry.parse_pose(text, "--pose")
