@@ -199,7 +199,7 @@ def _placer(
 
 def run(args: argparse.Namespace) -> int:
     """Run `sonar-env calibrate`."""
-    from sonar_env.board import BoardBackend
+    from sonar_env.board import BoardBackend, BoardError
     from sonar_env.calibration_run import CalibrationSettings, run_calibration
     from sonar_env.motion import SimulatedMotion, motion_from_spec
 
@@ -244,10 +244,17 @@ def run(args: argparse.Namespace) -> int:
                 progress=not args.no_progress,
                 log=lambda text: print(text, file=sys.stderr, flush=True),
             )
-        finally:
+        except BaseException:
             motion.close()
             if scene_before is not None:
-                board.set_scene(scene_before)
+                try:
+                    board.set_scene(scene_before)
+                except BoardError:
+                    pass  # the board is why the calibration failed: that error is the one
+            raise
+        motion.close()
+        if scene_before is not None:
+            board.set_scene(scene_before)
     sm = result.sensing_matrix
     if result.finished_before:
         print(
