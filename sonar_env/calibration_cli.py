@@ -76,6 +76,17 @@ def hello_dict(backend: Any) -> dict[str, Any]:
     return out
 
 
+def board_physics(board: Any) -> dict[str, Any]:
+    """What shapes H beyond the HELLO: the board's configuration, an emulator's setup."""
+    # The gain and firing order shape H as much as the rig does; an emulator's physics,
+    # rig and air are invisible in its HELLO (same seed, same board id).
+    physics: dict[str, Any] = {"config": dataclasses.asdict(board.configuration())}
+    setup = board.emulator_setup()
+    if setup is not None:
+        physics["emulator"] = setup
+    return physics
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env calibrate`."""
     parser.add_argument("--port", required=True, help="the board's serial port or URL (required)")
@@ -231,8 +242,7 @@ def run(args: argparse.Namespace) -> int:
                 sample_rate=board.sample_rate,
                 carrier_hz=float(hello.get("carrier_hz", 50e3)),
                 rig=hello,
-                # The gain and firing order shape H as much as the rig does.
-                physics={"config": dataclasses.asdict(board.configuration())},
+                physics=board_physics(board),
             )
             result = run_calibration(
                 board,

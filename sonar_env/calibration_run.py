@@ -319,21 +319,27 @@ def check_settings(path: Path, stored: dict[str, Any], settings: CalibrationSett
     diff = [k for k in want if have.get(k) != want[k]]
     if not diff:
         return
-    parts: list[str] = []
-    for k in diff:
-        a, b = have.get(k), want[k]
-        if isinstance(a, dict) and isinstance(b, dict):
-            # Name the sub-field (rig.positions_um, physics.config), not the whole dict.
-            sub = sorted(x for x in set(a) | set(b) if a.get(x) != b.get(x))
-            parts.extend(
-                f"{k}.{x}: {_short(a.get(x))} in the file, {_short(b.get(x))} now" for x in sub
-            )
-        else:
-            parts.append(f"{k}: {_short(a)} in the file, {_short(b)} now")
+    parts = [
+        f"{name}: {_short(a)} in the file, {_short(b)} now"
+        for k in diff
+        for name, a, b in _differences(k, have.get(k), want[k])
+    ]
     raise CalibrationError(
         f"{path} was measured with other settings ({'; '.join(parts)}): resume with the same "
         "board, --roi, --repeats and --pose, or start a new --out"
     )
+
+
+def _differences(name: str, a: Any, b: Any) -> list[tuple[str, Any, Any]]:
+    """The leaves where ``a`` and ``b`` differ, named ``rig.positions_um`` and the like."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [
+            d
+            for x in sorted(set(a) | set(b))
+            if a.get(x) != b.get(x)
+            for d in _differences(f"{name}.{x}", a.get(x), b.get(x))
+        ]
+    return [(name, a, b)]
 
 
 def _check_columns(path: Path, g: Any) -> None:

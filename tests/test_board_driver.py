@@ -8,6 +8,7 @@ emulator-only commands, CONFIGURE and the sensing-matrix check, and the v0 env o
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -544,5 +545,27 @@ def test_a_1_0_board_still_works_with_a_warning() -> None:
         with bb:
             got = bb.acquire(Pose()).echoes
         assert np.array_equal(got, SimulatedBackend(Scene([(0.6, 0.0)])).acquire(Pose()).echoes)
+    finally:
+        emu.stop()
+
+
+def test_the_emulator_reports_its_setup_and_real_firmware_does_not() -> None:
+    from sonar_env.acoustics.physics import PhysicsModel
+
+    emu = start(noise_free=True, physics=PhysicsModel.legacy(), medium=Medium(24.0))
+    try:
+        with BoardBackend(emu.port) as bb:
+            setup = bb.emulator_setup()
+        assert setup is not None and setup["medium"]["temperature_c"] == 24.0
+        assert setup["physics"] == dataclasses.asdict(PhysicsModel.legacy())
+        assert setup["rig"]["positions"] == [list(p) for p in Rig.paper().positions]
+    finally:
+        emu.stop()
+    emu = start(firmware_mode=True)
+    try:
+        with BoardBackend(emu.port) as bb:
+            assert bb.emulator_setup() is None
+            with pytest.raises(BoardUnsupported):
+                bb.request(MessageType.GET_SETUP, b"", MessageType.SETUP)
     finally:
         emu.stop()

@@ -3,7 +3,6 @@ SensingMatrix in HDF5; retiming H for another temperature against the model."""
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import signal
 import subprocess
@@ -20,7 +19,7 @@ from sonar_env.backends.simulated import SimulatedBackend
 from sonar_env.board import BoardBackend
 from sonar_env.board.emulator import BoardEmulator, EmulatedBoard
 from sonar_env.calibration import calibrate, model_sensing_matrix
-from sonar_env.calibration_cli import hello_dict
+from sonar_env.calibration_cli import board_physics, hello_dict
 from sonar_env.calibration_run import (
     CalibrationError,
     CalibrationSettings,
@@ -231,7 +230,7 @@ def _interrupted(tmp_path, settings, fail_at=3):
         ({"rig": {**HELLO_A, "firmware": [1, 1, 0]}}, "firmware"),
         ({"rig": {**HELLO_A, "adc_bits": 12}}, r"rig\.adc_bits"),
         ({"pose": Pose(0.0, 0.0, 0.1)}, "pose"),
-        ({"physics": {"config": {"gain": 600}}}, r"physics\.config"),
+        ({"physics": {"config": {"gain": 600}}}, r"physics\.config\.gain"),
         ({"repeats": 3}, "repeats"),
         ({"grid": RoiGrid(2, 3, 0.0125, (0.61, 0.0))}, r"grid\.center"),
     ],
@@ -334,7 +333,7 @@ def test_cli_resume_on_another_board_is_one_line_and_the_scene_comes_back(tmp_pa
                 1024,
                 200e3,
                 rig=hello_dict(board),
-                physics={"config": dataclasses.asdict(board.configuration())},
+                physics=board_physics(board),
             )
             with pytest.raises(KeyboardInterrupt):
                 run_calibration(board, part, settings, _placer(board, 2), progress=False)
@@ -353,3 +352,42 @@ def test_cli_resume_on_another_board_is_one_line_and_the_scene_comes_back(tmp_pa
         assert "wrote" not in r.stdout
         r = _cli_calibrate(a.port, fresh, "--resume")
         assert r.returncode == 0 and "already a finished calibration" in r.stdout
+
+
+def test_cli_resume_on_an_emulator_of_other_physics_is_refused(tmp_path):
+    """Same seed, same board id, same HELLO: only the emulator's setup tells them apart."""
+    from sonar_env.acoustics.physics import PhysicsModel
+    from sonar_env.acoustics.rig import Rig
+
+    part = tmp_path / "H.h5"
+    with BoardEmulator(EmulatedBoard(noise_free=True, seed=5)) as a, BoardBackend(a.port) as board:
+        settings = CalibrationSettings(
+            RoiGrid(2, 2, 0.0125, (0.6, 0.0)),
+            2,
+            Pose(),
+            4,
+            4,
+            1024,
+            200e3,
+            rig=hello_dict(board),
+            physics=board_physics(board),
+        )
+        assert settings.physics["emulator"]["physics"] == {
+            "directivity": "specular",
+            "noise": "white",
+        }
+        with pytest.raises(KeyboardInterrupt):
+            run_calibration(board, part, settings, _placer(board, 2), progress=False)
+    others = [
+        ({"physics": PhysicsModel.legacy()}, "physics.emulator.physics."),
+        ({"rig": Rig.paper(rx_gain_db=(0, 0, 0, 6))}, "physics.emulator.rig.rx_gain_db"),
+        ({"medium": Medium(24.0)}, "physics.emulator.medium.temperature_c"),
+    ]
+    for kwargs, field in others:
+        with BoardEmulator(EmulatedBoard(noise_free=True, seed=5, **kwargs)) as b:
+            r = _cli_calibrate(b.port, part, "--resume")
+        assert r.returncode == 2 and field in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and "board_id" not in r.stderr
+    with BoardEmulator(EmulatedBoard(noise_free=True, seed=5)) as same:
+        r = _cli_calibrate(same.port, part, "--resume")
+    assert r.returncode == 0 and "2 resumed" in r.stdout, r.stderr

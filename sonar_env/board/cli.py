@@ -133,7 +133,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     emulate.add_argument(
         "--firmware-mode",
         action="store_true",
-        help="behave as real firmware: no EMULATOR flag, SET_POSE/SET_SCENE/GET_SCENE "
+        help="behave as real firmware: no EMULATOR flag, SET_POSE/SET_SCENE/GET_SCENE/GET_SETUP "
         "refused as unsupported (default: off)",
     )
     emulate.add_argument(

@@ -11,6 +11,7 @@ sequence number and one capture id: never a stale or mixed one.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import secrets
@@ -770,6 +771,29 @@ class BoardBackend(AcquisitionBackend):
             BoardUnsupported: On a real board.
         """
         self.request(MessageType.SET_SCENE, scene_to_json(scene).encode(), MessageType.ACK)
+
+    def emulator_setup(self) -> dict[str, Any] | None:
+        """What shapes an emulator's echoes beyond its HELLO (physics, rig, air); else None.
+
+        An emulator started with another ``--physics``, ``--rig`` or ``--temperature`` has
+        the same HELLO; a calibration tells them apart by this (GET_SETUP, protocol 1.1).
+        None on a real board and on an emulator older than 1.1.
+        """
+        if not self.is_emulator:
+            return None
+        try:
+            payload = self.request(MessageType.GET_SETUP, b"", MessageType.SETUP)
+        except BoardCommandError as exc:
+            if exc.code == ErrorCode.UNKNOWN_TYPE:
+                return None
+            raise
+        try:
+            setup = json.loads(payload)
+        except ValueError as exc:
+            raise BoardProtocolError(f"the emulator's SETUP is not JSON ({exc})") from None
+        if not isinstance(setup, dict):
+            raise BoardProtocolError("the emulator's SETUP is not a JSON object")
+        return setup
 
     def get_scene(self) -> Scene | None:
         """The emulated world (the ground truth of an emulator recording); None on a board."""

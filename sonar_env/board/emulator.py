@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import json
 import os
 import select
 import termios
@@ -376,6 +377,21 @@ class EmulatedBoard:
             return [refused]
         return [Frame(MessageType.SCENE, frame.seq, scene_to_json(self.scene).encode())]
 
+    def setup(self) -> dict[str, Any]:
+        """What shapes the emulator's echoes beyond its HELLO: physics, rig, air, noise."""
+        return {
+            "physics": dataclasses.asdict(self.physics or PhysicsModel()),
+            "rig": dataclasses.asdict(self._nominal_rig),
+            "medium": dataclasses.asdict(self.medium),
+            "noise_free": self.noise_free,
+        }
+
+    def _on_get_setup(self, frame: Frame) -> list[Frame]:
+        if (refused := self._emulator_only(frame)) is not None:
+            return [refused]
+        text = json.dumps(self.setup(), sort_keys=True, separators=(",", ":"))
+        return [Frame(MessageType.SETUP, frame.seq, text.encode())]
+
 
 _HANDLERS = {
     MessageType.HELLO: EmulatedBoard._on_hello,
@@ -386,6 +402,7 @@ _HANDLERS = {
     MessageType.SET_POSE: EmulatedBoard._on_set_pose,
     MessageType.SET_SCENE: EmulatedBoard._on_set_scene,
     MessageType.GET_SCENE: EmulatedBoard._on_get_scene,
+    MessageType.GET_SETUP: EmulatedBoard._on_get_setup,
 }
 
 

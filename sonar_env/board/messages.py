@@ -37,7 +37,7 @@ class ErrorCode(IntEnum):
 class HelloFlags(IntFlag):
     """HELLO's flag bits."""
 
-    EMULATOR = 0x0001  #: the emulator: serves SET_POSE / SET_SCENE / GET_SCENE
+    EMULATOR = 0x0001  #: the emulator: serves SET_POSE / SET_SCENE / GET_SCENE / GET_SETUP
     TEMPERATURE = 0x0002  #: the board reports the air temperature
 
 

@@ -72,6 +72,7 @@ class MessageType(IntEnum):
     SET_POSE = 0x10
     SET_SCENE = 0x11
     GET_SCENE = 0x12
+    GET_SETUP = 0x13  # 1.1
     # Board to host.
     READY = 0x20
     HELLO_REPLY = 0x21
@@ -80,11 +81,14 @@ class MessageType(IntEnum):
     STATUS_REPLY = 0x25
     ACK = 0x30
     SCENE = 0x32
+    SETUP = 0x33  # 1.1
     ERROR = 0x3F
 
 
 #: Requests only the emulator serves.
-EMULATOR_ONLY = frozenset({MessageType.SET_POSE, MessageType.SET_SCENE, MessageType.GET_SCENE})
+EMULATOR_ONLY = frozenset(
+    {MessageType.SET_POSE, MessageType.SET_SCENE, MessageType.GET_SCENE, MessageType.GET_SETUP}
+)
 
 
 def from_board(message_type: int) -> bool:
