@@ -43,6 +43,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import struct
 import tempfile
 import time
@@ -217,27 +218,32 @@ def remove_orphans(path: str | os.PathLike[str]) -> list[Path]:
     """Delete temporaries a killed calibration left beside ``path``; return them.
 
     A kill during the final write (or the creation of the file) leaves ``.NAME.PID.*.h5``
-    or ``.tmp`` beside it, up to the size of H. One whose writer (PID) still runs is kept:
-    that is another calibration writing now. Names without a PID (older sonar-env) go too.
+    or ``.tmp`` beside it, and ``SensingMatrix.save``'s own ``..NAME.PID.*.h5.*.tmp``, up
+    to the size of H. One whose writer (PID) still runs is kept: that is another
+    calibration writing now. Names without a PID (older sonar-env) go too.
     """
     p = Path(path)
     if not p.parent.is_dir():
         return []
+    name = re.escape(p.name)
+    ours = re.compile(rf"\.{name}\.(?:(\d+)\.)?{_MKSTEMP}\.(?:tmp|h5)")
+    # SensingMatrix.save writes through its own temporary beside ours.
+    saved = re.compile(rf"\.\.{name}\.(?:(\d+)\.)?{_MKSTEMP}\.h5\.{_MKSTEMP}\.tmp")
     removed = []
-    prefix = f".{p.name}."
     for tmp in p.parent.iterdir():
-        name = tmp.name
-        if not (name.startswith(prefix) and name.endswith((".tmp", ".h5"))) or not tmp.is_file():
+        m = ours.fullmatch(tmp.name) or saved.fullmatch(tmp.name)
+        if m is None or not tmp.is_file():
             continue
-        parts = name[len(prefix) :].split(".")
-        if len(parts) == 3 and parts[0].isdigit():
-            if int(parts[0]) != os.getpid() and _alive(int(parts[0])):
-                continue
-        elif len(parts) != 2:
-            continue  # not a name this module makes
+        pid = int(m.group(1)) if m.group(1) else None
+        if pid is not None and pid != os.getpid() and _alive(pid):
+            continue
         tmp.unlink(missing_ok=True)
         removed.append(tmp)
     return removed
+
+
+#: The random part of a ``tempfile.mkstemp`` name.
+_MKSTEMP = "[a-z0-9_]{8}"
 
 
 def _column_crc(index: int, total: NDArray[np.float64], temperature: float, times: Any) -> int:

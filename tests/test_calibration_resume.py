@@ -294,6 +294,7 @@ def test_orphan_temporaries_are_removed_and_files_get_the_umask(tmp_path):
         tmp_path / f".H.h5.{dead.stdout.strip()}.abcd1234.h5",  # killed in the final write
         tmp_path / f".H.h5.{dead.stdout.strip()}.efgh5678.tmp",  # killed creating the file
         tmp_path / ".H.h5.ijkl9012.h5",  # an older sonar-env's (no pid)
+        tmp_path / f"..H.h5.{dead.stdout.strip()}.abcd1234.h5.qrst5678.tmp",  # H's own save
     ]
     live = tmp_path / f".H.h5.{os.getppid()}.mnop3456.h5"  # a writer that still runs
     unrelated = tmp_path / ".H.h5.notes.txt"
@@ -307,7 +308,7 @@ def test_orphan_temporaries_are_removed_and_files_get_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert not any(p.exists() for p in orphans) and live.exists() and unrelated.exists()
-    assert sum("removed" in line for line in said) == 3
+    assert sum("removed" in line for line in said) == 4
     assert out.stat().st_mode & 0o777 == 0o640
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["H.h5", live.name, unrelated.name])
 
