@@ -392,3 +392,42 @@ def test_cli_resume_on_an_emulator_of_other_physics_is_refused(tmp_path):
     with BoardEmulator(EmulatedBoard(noise_free=True, seed=5)) as same:
         r = _cli_calibrate(same.port, part, "--resume")
     assert r.returncode == 0 and "2 resumed" in r.stdout, r.stderr
+
+
+def test_a_kill_in_the_final_write_leaves_nothing_after_the_next_run(tmp_path):
+    """A child process dies (os._exit) with H written to its temporary, before the rename."""
+    out = tmp_path / "H.h5"
+    child = f"""
+import os
+from recon import RoiGrid
+from sonar_env import calibration_run as cr
+from sonar_env.backends.simulated import SimulatedBackend
+from sonar_env.geometry import Pose
+from sonar_env.scene import Cylinder, Scene
+
+sim = SimulatedBackend(Scene())
+def place(cell, xy):
+    sim.scene = Scene() if xy is None else Scene([Cylinder(*xy)])
+real = cr._publish
+def publish(tmp, path):
+    if str(tmp).endswith(".h5"):  # H's temporary (not the progress file's)
+        os._exit(9)  # the kill, between the write and the rename
+    real(tmp, path)
+cr._publish = publish
+settings = cr.CalibrationSettings(RoiGrid(2, 3, 0.0125, (0.6, 0.0)), 2, Pose(), 4, 4, 1024, 200e3)
+cr.run_calibration(sim, {str(out)!r}, settings, place, progress=False)
+"""
+    r = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 9, r.stderr
+    left = sorted(p.name for p in tmp_path.iterdir() if p.name != "H.h5")
+    assert len(left) == 1 and left[0].startswith(".H.h5.") and left[0].endswith(".h5")
+    assert (tmp_path / left[0]).stat().st_size > 6 * 16384 * 8  # H was in it
+    sim = SimulatedBackend(Scene())
+    settings = CalibrationSettings(GRID, 2, Pose(), 4, 4, 1024, 200e3)
+    said = []
+    done = run_calibration(
+        sim, out, settings, _placer(sim), resume=True, progress=False, log=said.append
+    )
+    assert done.resumed == GRID.n_cells and done.measured == 0 and not done.finished_before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["H.h5"]
+    assert any(left[0] in line for line in said)
