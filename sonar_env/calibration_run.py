@@ -20,7 +20,8 @@ What a resume trusts (``tests/test_calibration_resume.py``):
 
 * every field that shapes H is compared with the file's, in progress or finished: ROI,
   repeats, pose, the capture's shape, the board id, the firmware, the rest of the board's
-  HELLO (rig) and its configuration (gain, firing order); a mismatch is one
+  HELLO (rig) and its configuration (gain, firing order), an emulator's or a simulator's
+  physics, rig and air; a mismatch is one
   :class:`CalibrationError` naming the field, the file's value and this run's;
 * each done column (and the background) carries a CRC-32 of its index, sum, temperature
   and times, written before its done flag: a flipped bit, or a flag set on a column
@@ -40,6 +41,7 @@ Layout while in progress (``format`` attribute ``sonar-env/calibration``)::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -447,6 +449,7 @@ def run_calibration(
     h5py = _h5py()
     say = log or (lambda _text: None)
     path = Path(out)
+    settings = _with_simulator_physics(settings, backend)
     if path.exists() and not resume:
         raise FileExistsError(
             f"{path} exists: pass --resume to continue that calibration, or choose another "
@@ -550,6 +553,27 @@ def run_calibration(
     )
     _finish(path, sm, background / repeats, col_temps, col_times, bg_temp, settings_text)
     return CalibrationResult(sm, measured, resumed, temperature)
+
+
+def _with_simulator_physics(
+    settings: CalibrationSettings, backend: AcquisitionBackend
+) -> CalibrationSettings:
+    """Settings that record a simulator's physics, rig and air, when the caller gave none.
+
+    A board's come from the caller (its configuration, an emulator's setup); a simulator
+    knows its own, and two simulators of other physics must not share a calibration.
+    """
+    simulator = getattr(backend, "simulator", None)
+    if settings.physics or simulator is None or backend.nondeterministic:
+        return settings
+    physics = {
+        "simulator": {
+            "physics": dataclasses.asdict(simulator.physics),
+            "rig": dataclasses.asdict(simulator.rig),
+            "medium": dataclasses.asdict(simulator.medium),
+        }
+    }
+    return dataclasses.replace(settings, physics=json.loads(json.dumps(physics)))
 
 
 def _finish(

@@ -431,3 +431,15 @@ cr.run_calibration(sim, {str(out)!r}, settings, place, progress=False)
     assert done.resumed == GRID.n_cells and done.measured == 0 and not done.finished_before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["H.h5"]
     assert any(left[0] in line for line in said)
+
+
+def test_a_simulator_of_other_physics_does_not_resume_its_calibration(tmp_path):
+    part = tmp_path / "part.h5"
+    sim = _sim(23.0)
+    with pytest.raises(KeyboardInterrupt):
+        run_calibration(sim, part, _settings(), _placer(sim, 3), progress=False)
+    warmer = _sim(25.0)
+    with pytest.raises(CalibrationError, match=r"physics\.simulator\.medium\.temperature_c: 23"):
+        run_calibration(warmer, part, _settings(), _placer(warmer), resume=True, progress=False)
+    done = run_calibration(sim, part, _settings(), _placer(sim), resume=True, progress=False)
+    assert done.resumed == 3
