@@ -184,10 +184,20 @@ def run(args: argparse.Namespace) -> int:
         else:
             _record_policy(backend, args, start, scene)
         count = writer.count
+        # The file's ground truth is the scene at the start: every capture must have seen it.
+        after = board.get_scene() if scene is not None else None
         backend.close()
     except BaseException:
         board.close()
         raise
+    if after is not None and after != scene:
+        from sonar_env.recording import RecordingError
+
+        raise RecordingError(
+            f"the emulator's scene changed while {args.out} was recorded (a SET_SCENE from "
+            "another program on its port): the file's ground truth is the scene at the start, "
+            "which not every capture saw; record again with nothing else talking to the board"
+        )
     print(f"wrote {args.out}: {count} acquisitions")
     return 0
 

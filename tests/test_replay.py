@@ -163,3 +163,47 @@ def test_a_replay_against_another_rigs_h_is_refused_naming_both(tmp_path):
         kwargs["backend"].check_sensing_matrix(
             type("H", (), {"n_tx": 4, "n_rx": 4, "n_samples": 512, "sample_rate": 200e3})()
         )
+
+
+def test_record_refuses_a_scene_that_changed_under_it(tmp_path):
+    """The file's ground truth must be what its captures saw (another client's SET_SCENE)."""
+    import json
+    import subprocess
+    import sys
+    import time
+
+    poses = tmp_path / "poses.json"
+    poses.write_text(json.dumps([[0.0, 0.01 * i, 0.0] for i in range(40)]))
+    out = tmp_path / "grid.h5"
+    with BoardEmulator(EmulatedBoard(seed=8, noise_free=True)) as emu:
+
+        def record(path):
+            return [
+                sys.executable,
+                "-m",
+                "sonar_env.cli",
+                "record",
+                "--port",
+                emu.port,
+                "--out",
+                str(path),
+                "--poses",
+                str(poses),
+                "--repeats",
+                "2",
+                "--no-progress",
+            ]
+
+        same = subprocess.run(
+            record(tmp_path / "a.h5"), capture_output=True, text=True, timeout=300
+        )
+        assert same.returncode == 0, same.stderr  # nothing changed: recorded
+        cmd = record(out)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while emu.board.captures < 5 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        emu.board.scene = Scene([(0.5, 0.0)])  # as a second client's SET_SCENE would
+        _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 2 and "scene changed while" in err, err
+    assert len(err.strip().splitlines()) == 1
