@@ -11,13 +11,16 @@ sequence number and one capture id: never a stale or mixed one.
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import secrets
 import select
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, NoReturn, SupportsIndex, cast
 
 import numpy as np
 import serial
@@ -31,6 +34,7 @@ from sonar_env.board.errors import (
     BoardDisconnected,
     BoardError,
     BoardProtocolError,
+    BoardProtocolWarning,
     BoardRigMismatch,
     BoardTimeout,
     BoardUnsupported,
@@ -168,6 +172,7 @@ class BoardBackend(AcquisitionBackend):
         self._port: serial.SerialBase | None = None
         self._fd: int | None = None
         self._trickling = False
+        self._session: int | None = None  # this connection's HELLO nonce (protocol 1.1)
         self._seq = 0
         self._last_capture_id = 0
         self._pose_sent: Pose | None = None
@@ -192,6 +197,14 @@ class BoardBackend(AcquisitionBackend):
     def is_emulator(self) -> bool:
         """True when the HELLO says this is the emulator (SET_POSE etc. are served)."""
         return self.hello.is_emulator
+
+    @property
+    def rejected_frames(self) -> int:
+        """Frames received and dropped since open: corrupt, or of an earlier connection.
+
+        A frame of another session fails this one's CRC, as a corrupt one does.
+        """
+        return self._decoder.rejected
 
     @property
     def board_id(self) -> str:
@@ -270,6 +283,30 @@ class BoardBackend(AcquisitionBackend):
     def __enter__(self) -> BoardBackend:
         return self
 
+    def _not_shareable(self) -> TypeError:
+        return TypeError(
+            f"a BoardBackend cannot be pickled or copied: it owns the open port {self.url} "
+            "(its file descriptor means another file in another process, and a copy would "
+            "share and close this one's); pass the URL and open a new BoardBackend(url) where "
+            "it is needed, one per port"
+        )
+
+    def __reduce_ex__(self, protocol: SupportsIndex) -> NoReturn:
+        """Refuse pickling: the port (a file descriptor) means nothing in another process."""
+        raise self._not_shareable()
+
+    def __copy__(self) -> NoReturn:
+        """Refuse a copy: two objects closing one port would break each other."""
+        raise self._not_shareable()
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> BoardBackend:
+        """This same object: a port has one owner, so a deep copy never makes a second.
+
+        Gymnasium deep-copies an env's spec, whose kwargs hold the backend; a second
+        object on the fd would close the port under this one when it is collected.
+        """
+        return self
+
     def _pulse_dtr(self) -> None:
         assert self._port is not None
         try:
@@ -307,6 +344,27 @@ class BoardBackend(AcquisitionBackend):
                 f"{self.url} after reconnecting: check which board is plugged in, then open a "
                 "new BoardBackend"
             )
+        if hello.baud != self.baud and not hasattr(self, "hello"):
+            # A USB CDC port ignores the rate, a real UART garbles every frame: say which.
+            warnings.warn(
+                f"the port {self.url} was opened at {self.baud} baud, the board reports "
+                f"{hello.baud}: on a real UART nothing will get through (pass "
+                f"--baud {hello.baud}); a USB CDC port or a pty ignores the rate",
+                BoardProtocolWarning,
+                stacklevel=3,
+            )
+        self._apply_hello(hello)
+        self._after_reset()
+
+    def _restart_session(self) -> None:
+        """After the board's READY: a new session (the reset ended it), then the configuration."""
+        hello = msg.Hello.unpack(self._hello_exchange())
+        if hello.board_id != self.hello.board_id:
+            raise BoardProtocolError(
+                f"a different board ({hello.board_id:016x}, not {self.hello.board_id:016x}) "
+                f"answered on {self.url} after a reset: check which board is plugged in, then "
+                "open a new BoardBackend"
+            )
         self._apply_hello(hello)
         self._after_reset()
 
@@ -318,8 +376,22 @@ class BoardBackend(AcquisitionBackend):
         if self._config_set is not None:
             self._apply_config(self._config_set)
 
+    def _hello_payload(self) -> bytes:
+        return b"" if self._session is None else msg.pack_nonce(self._session)
+
     def _hello_exchange(self) -> bytes:
-        seqs = {self._send(MessageType.HELLO, b"")}
+        """HELLO with a fresh nonce: this connection's session (protocol 1.1, section 5.1).
+
+        Until the reply, the decoder takes the session's frames and, with the plain CRC,
+        READY, HELLO_REPLY and ERROR: a 1.0 board answers plain. A plain reply of a 1.1
+        board cannot be an answer to this HELLO (those are keyed): it is stale.
+        """
+        self._session = secrets.randbits(32)
+        self._decoder.session = self._session
+        self._decoder.plain = frozenset(
+            {MessageType.READY, MessageType.HELLO_REPLY, MessageType.ERROR}
+        )
+        seqs = {self._send(MessageType.HELLO, self._hello_payload())}
         deadline = time.monotonic() + self.timeout
         tries, free_resend = 1, False
         while True:
@@ -331,7 +403,7 @@ class BoardBackend(AcquisitionBackend):
                     tries += 1
                     self.stats.retries += 1
                 free_resend = False
-                seqs.add(self._send(MessageType.HELLO, b""))
+                seqs.add(self._send(MessageType.HELLO, self._hello_payload()))
                 deadline = time.monotonic() + self.timeout
                 continue
             if frame.type == MessageType.READY:
@@ -345,10 +417,37 @@ class BoardBackend(AcquisitionBackend):
                 self.stats.stale_frames += 1
                 continue
             if frame.type == MessageType.ERROR:
+                if not frame.keyed and self._session is not None:
+                    err = msg.ErrorReply.unpack(frame.payload)
+                    if err.code == ErrorCode.BAD_LENGTH and err.request == MessageType.HELLO:
+                        # Firmware 1.0 with exact payload sizes: HELLO as 1.0 knows it.
+                        self._legacy_session()
+                        seqs.add(self._send(MessageType.HELLO, b""))
+                        continue
                 self._raise_error(frame, MessageType.HELLO)
             if frame.type == MessageType.HELLO_REPLY:
-                return frame.payload
+                if frame.keyed or self._session is None:
+                    break
+                if msg.Hello.unpack(frame.payload).protocol_minor == 0:
+                    self._legacy_session()  # a 1.0 board ignores the nonce
+                    break
+                self.stats.stale_frames += 1
+                continue
             self.stats.stale_frames += 1
+        # From here on only READY (sent after a reset, before any session) may be plain.
+        self._decoder.plain = frozenset({MessageType.READY})
+        return frame.payload
+
+    def _legacy_session(self) -> None:
+        """Talk to a protocol 1.0 board: no session, so no defence against old frames."""
+        warnings.warn(
+            f"the board on {self.url} speaks protocol 1.0: frames from an earlier connection "
+            "cannot be told from this one's; update the firmware to 1.1",
+            BoardProtocolWarning,
+            stacklevel=4,
+        )
+        self._session = None
+        self._decoder.session = None
 
     def _check_ready(self, frame: Frame) -> None:
         try:
@@ -423,7 +522,9 @@ class BoardBackend(AcquisitionBackend):
     def _send(self, kind: MessageType, payload: bytes) -> int:
         assert self._port is not None
         seq = self._next_seq()
-        data = encode(Frame(kind, seq, payload))
+        # HELLO starts (or restates) the session, so the board can read it with any key.
+        session = None if kind == MessageType.HELLO else self._session
+        data = encode(Frame(kind, seq, payload), session)
         try:
             self._port.write(data)
         except serial.SerialTimeoutException as exc:
@@ -563,9 +664,13 @@ class BoardBackend(AcquisitionBackend):
         for attempt in range(self.retries + 1):
             if attempt:
                 self.stats.retries += 1
+            if self._restarted and kind != MessageType.HELLO:
+                self._restart_session()  # the board reset: its session is gone
             seq = self._send(kind, payload)
             deadline = time.monotonic() + self.timeout
             while (frame := self._next_frame(deadline)) is not None:
+                if self._restarted and kind != MessageType.HELLO:
+                    break  # a READY: the request died with the session; send it again
                 if frame.seq != seq:
                     self.stats.stale_frames += 1
                     continue
@@ -640,7 +745,9 @@ class BoardBackend(AcquisitionBackend):
         applied = msg.Config.unpack(
             self._request(MessageType.CONFIGURE, config.pack(), MessageType.CONFIG)
         )
-        hello = msg.Hello.unpack(self._request(MessageType.HELLO, b"", MessageType.HELLO_REPLY))
+        hello = msg.Hello.unpack(
+            self._request(MessageType.HELLO, self._hello_payload(), MessageType.HELLO_REPLY)
+        )
         self._apply_hello(hello)
         return applied
 
@@ -664,6 +771,29 @@ class BoardBackend(AcquisitionBackend):
             BoardUnsupported: On a real board.
         """
         self.request(MessageType.SET_SCENE, scene_to_json(scene).encode(), MessageType.ACK)
+
+    def emulator_setup(self) -> dict[str, Any] | None:
+        """What shapes an emulator's echoes beyond its HELLO (physics, rig, air); else None.
+
+        An emulator started with another ``--physics``, ``--rig`` or ``--temperature`` has
+        the same HELLO; a calibration tells them apart by this (GET_SETUP, protocol 1.1).
+        None on a real board and on an emulator older than 1.1.
+        """
+        if not self.is_emulator:
+            return None
+        try:
+            payload = self.request(MessageType.GET_SETUP, b"", MessageType.SETUP)
+        except BoardCommandError as exc:
+            if exc.code == ErrorCode.UNKNOWN_TYPE:
+                return None
+            raise
+        try:
+            setup = json.loads(payload)
+        except ValueError as exc:
+            raise BoardProtocolError(f"the emulator's SETUP is not JSON ({exc})") from None
+        if not isinstance(setup, dict):
+            raise BoardProtocolError("the emulator's SETUP is not a JSON object")
+        return setup
 
     def get_scene(self) -> Scene | None:
         """The emulated world (the ground truth of an emulator recording); None on a board."""
@@ -703,7 +833,7 @@ class BoardBackend(AcquisitionBackend):
 
     def _acquire(self, pose: Pose | None, tx: int, key: int | None) -> Acquisition:
         if self._restarted:
-            self._after_reset()
+            self._restart_session()
         if pose is not None and self.is_emulator and pose != self._pose_sent:
             self.request(
                 MessageType.SET_POSE,
@@ -761,9 +891,9 @@ class BoardBackend(AcquisitionBackend):
                 owed = max(1, count - len(chunks)) * frame_bytes
                 frame = self._next_frame(deadline, owed)
                 if self._restarted:
-                    # The board reset under the capture (READY): it lost the request and
-                    # its configuration. Put the configuration back and fire again.
-                    self._after_reset()
+                    # The board reset under the capture (READY): it lost the request, the
+                    # session and its configuration. Put them back and fire again.
+                    self._restart_session()
                     header = None
                     break
                 if frame is not None:

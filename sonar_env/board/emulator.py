@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
-import math
+import json
 import os
 import select
 import termios
@@ -26,6 +26,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from sonar_env import geometry
 from sonar_env.acoustics.medium import Medium
 from sonar_env.acoustics.physics import PhysicsModel
 from sonar_env.acoustics.rig import Rig
@@ -150,6 +151,8 @@ class EmulatedBoard:
         self.gain_centidb = 0
         self.captures = 0
         self.bad_frames = 0
+        # A reset ends the connection's session: READY and the next HELLO are plain.
+        self.session: int | None = None
         self._held: tuple[int, int, int, NDArray[np.int16]] | None = None  # id, tx, n_tx, samples
         self._boot = time.monotonic()
 
@@ -223,6 +226,10 @@ class EmulatedBoard:
             return getattr(self, handler)(frame)
         except FrameError as exc:
             return [self._error(frame, ErrorCode.BAD_LENGTH, str(exc))]
+        except Exception as exc:
+            # The reference firmware never dies of a frame: whatever one does is answered
+            # with an ERROR, and the next is served.
+            return [self._error(frame, ErrorCode.BAD_VALUE, f"{type(exc).__name__}: {exc}")]
 
     def _error(self, frame: Frame, code: ErrorCode, text: str) -> Frame:
         return Frame(MessageType.ERROR, frame.seq, msg.ErrorReply(code, frame.type, text).pack())
@@ -231,6 +238,14 @@ class EmulatedBoard:
         return [Frame(MessageType.ACK, frame.seq, bytes([frame.type]))]
 
     def _on_hello(self, frame: Frame) -> list[Frame]:
+        # 1.1: a 4-byte nonce starts this connection's session (the reply is keyed with it);
+        # an empty HELLO is a 1.0 host's: no session, plain CRCs.
+        if len(frame.payload) not in (0, msg.HELLO_NONCE_SIZE):
+            raise FrameError(
+                f"HELLO payload must be empty or a {msg.HELLO_NONCE_SIZE}-byte nonce, got "
+                f"{len(frame.payload)} bytes"
+            )
+        self.session = msg.unpack_nonce(frame.payload) if frame.payload else None
         return [Frame(MessageType.HELLO_REPLY, frame.seq, self.hello().pack())]
 
     def _on_configure(self, frame: Frame) -> list[Frame]:
@@ -362,6 +377,21 @@ class EmulatedBoard:
             return [refused]
         return [Frame(MessageType.SCENE, frame.seq, scene_to_json(self.scene).encode())]
 
+    def setup(self) -> dict[str, Any]:
+        """What shapes the emulator's echoes beyond its HELLO: physics, rig, air, noise."""
+        return {
+            "physics": dataclasses.asdict(self.physics or PhysicsModel()),
+            "rig": dataclasses.asdict(self._nominal_rig),
+            "medium": dataclasses.asdict(self.medium),
+            "noise_free": self.noise_free,
+        }
+
+    def _on_get_setup(self, frame: Frame) -> list[Frame]:
+        if (refused := self._emulator_only(frame)) is not None:
+            return [refused]
+        text = json.dumps(self.setup(), sort_keys=True, separators=(",", ":"))
+        return [Frame(MessageType.SETUP, frame.seq, text.encode())]
+
 
 _HANDLERS = {
     MessageType.HELLO: "_on_hello",
@@ -372,6 +402,7 @@ _HANDLERS = {
     MessageType.SET_POSE: "_on_set_pose",
     MessageType.SET_SCENE: "_on_set_scene",
     MessageType.GET_SCENE: "_on_get_scene",
+    MessageType.GET_SETUP: "_on_get_setup",
 }
 
 
@@ -471,6 +502,7 @@ class BoardEmulator:
     def serve(self) -> None:
         """Serve until :meth:`stop` (or a ``disconnect_after`` fault); call after :meth:`open`."""
         decoder = FrameDecoder()
+        decoder.plain = frozenset({MessageType.HELLO})  # a host may start a session anew
         poller = select.poll()
         poller.register(self._master, select.POLLIN)
         connected = False
@@ -500,7 +532,12 @@ class BoardEmulator:
                     continue  # the host went away between poll and read
                 raise
             bad_before = decoder.rejected
-            for frame in decoder.feed(data):
+            for packet in decoder.packets(data):
+                # Each packet under the session its predecessor (a HELLO) left.
+                decoder.session = self.board.session
+                frame = decoder.take(packet)
+                if frame is None:
+                    continue
                 for reply in self.board.handle(frame):
                     if not self._send(reply):
                         break
@@ -513,7 +550,8 @@ class BoardEmulator:
         fate = self.faults.fate()
         if fate is FrameFate.SILENT:
             return True
-        data = self.faults.mangle(encode(frame))
+        session = None if frame.type == MessageType.READY else self.board.session
+        data = self.faults.mangle(encode(frame, session))
         if fate is FrameFate.DISCONNECT:
             self._write(data[: len(data) // 2])
             self.unplug()
@@ -561,16 +599,11 @@ class BoardEmulator:
 
 
 def parse_pose(text: str) -> Pose:
-    """Parse ``"X,Y,HEADING"`` (metres, metres, radians).
+    """Parse ``"X,Y,HEADING"``: metres, metres, degrees, as on every sonar-env command.
+
+    The heading was radians here before; ``1.5708rad`` is still taken (with a warning).
 
     Raises:
         ValueError: If it is not three finite numbers.
     """
-    parts = text.split(",")
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise ValueError(f"--pose must be X,Y,HEADING (metres, metres, radians), got {text!r}")
-    return Pose(*values)
+    return geometry.parse_pose(text, "--pose")

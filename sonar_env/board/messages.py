@@ -37,7 +37,7 @@ class ErrorCode(IntEnum):
 class HelloFlags(IntFlag):
     """HELLO's flag bits."""
 
-    EMULATOR = 0x0001  #: the emulator: serves SET_POSE / SET_SCENE / GET_SCENE
+    EMULATOR = 0x0001  #: the emulator: serves SET_POSE / SET_SCENE / GET_SCENE / GET_SETUP
     TEMPERATURE = 0x0002  #: the board reports the air temperature
 
 
@@ -48,6 +48,25 @@ class ResetCause(IntEnum):
     RESET_PIN = 2  #: the reset line, e.g. DTR through the debug probe
     WATCHDOG = 3
     SOFTWARE = 4
+
+
+#: Bytes of the nonce a 1.1 host sends in HELLO (u32, little-endian).
+HELLO_NONCE_SIZE = 4
+
+
+def pack_nonce(nonce: int) -> bytes:
+    """HELLO's request payload in protocol 1.1: the connection's u32 nonce."""
+    return struct.pack("<I", nonce)
+
+
+def unpack_nonce(payload: bytes) -> int:
+    """The nonce of a 1.1 HELLO request.
+
+    Raises:
+        FrameError: If the payload is not four bytes.
+    """
+    _check_size("HELLO request", payload, HELLO_NONCE_SIZE)
+    return int(struct.unpack("<I", payload)[0])
 
 
 def _check_size(name: str, payload: bytes, size: int) -> None:

@@ -23,6 +23,7 @@ import sys
 from typing import Any
 
 from recon import RoiGrid
+from sonar_env import geometry
 from sonar_env.geometry import Pose
 from sonar_env.scene import PAPER_CYLINDER_RADIUS, Cylinder, Scene
 
@@ -52,20 +53,12 @@ def parse_roi(text: str) -> RoiGrid:
 
 
 def parse_pose(text: str) -> Pose:
-    """``X,Y,HEADING_DEG`` (metres, metres, degrees) as a Pose.
+    """``X,Y,HEADING_DEG`` (metres, metres, degrees) as a Pose (see geometry.parse_pose).
 
     Raises:
         ValueError: If it is not three finite numbers.
     """
-    try:
-        x, y, h = (float(v) for v in text.split(","))
-    except ValueError:
-        raise ValueError(
-            f"--pose must be X,Y,HEADING_DEG (metres, metres, degrees), got {text!r}"
-        ) from None
-    if not all(math.isfinite(v) for v in (x, y, h)):
-        raise ValueError(f"--pose must be finite numbers, got {text!r}")
-    return Pose(x, y, math.radians(h))
+    return geometry.parse_pose(text, "--pose")
 
 
 def hello_dict(backend: Any) -> dict[str, Any]:
@@ -81,6 +74,17 @@ def hello_dict(backend: Any) -> dict[str, Any]:
     out["board_id"] = getattr(backend, "board_id", out.get("board_id"))
     out["url"] = getattr(backend, "url", "")
     return out
+
+
+def board_physics(board: Any) -> dict[str, Any]:
+    """What shapes H beyond the HELLO: the board's configuration, an emulator's setup."""
+    # The gain and firing order shape H as much as the rig does; an emulator's physics,
+    # rig and air are invisible in its HELLO (same seed, same board id).
+    physics: dict[str, Any] = {"config": dataclasses.asdict(board.configuration())}
+    setup = board.emulator_setup()
+    if setup is not None:
+        physics["emulator"] = setup
+    return physics
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -206,8 +210,8 @@ def _placer(
 
 def run(args: argparse.Namespace) -> int:
     """Run `sonar-env calibrate`."""
-    from sonar_env.board import BoardBackend
-    from sonar_env.motion import motion_from_spec
+    from sonar_env.board import BoardBackend, BoardError
+    from sonar_env.motion import SimulatedMotion, motion_from_spec
     from sonar_env.sensing.calibration_run import CalibrationSettings, run_calibration
 
     grid = parse_roi(args.roi)
@@ -222,6 +226,9 @@ def run(args: argparse.Namespace) -> int:
 
         motion = OperatorMotion()
     with BoardBackend(args.port, timeout=args.timeout) as board:
+        # The emulator's world as it was: calibration places its own pole there, and a
+        # recording made afterwards must see the user's scene, not an empty one.
+        scene_before = board.get_scene() if isinstance(motion, SimulatedMotion) else None
         try:
             place, _pole = _placer(args, board, pose, motion)
             hello = hello_dict(board)
@@ -235,6 +242,7 @@ def run(args: argparse.Namespace) -> int:
                 sample_rate=board.sample_rate,
                 carrier_hz=float(hello.get("carrier_hz", 50e3)),
                 rig=hello,
+                physics=board_physics(board),
             )
             result = run_calibration(
                 board,
@@ -246,9 +254,24 @@ def run(args: argparse.Namespace) -> int:
                 progress=not args.no_progress,
                 log=lambda text: print(text, file=sys.stderr, flush=True),
             )
-        finally:
+        except BaseException:
             motion.close()
+            if scene_before is not None:
+                try:
+                    board.set_scene(scene_before)
+                except BoardError:
+                    pass  # the board is why the calibration failed: that error is the one
+            raise
+        motion.close()
+        if scene_before is not None:
+            board.set_scene(scene_before)
     sm = result.sensing_matrix
+    if result.finished_before:
+        print(
+            f"{args.out} is already a finished calibration of these settings: H "
+            f"{sm.H.shape[0]} x {sm.H.shape[1]}, {sm.temperature_c:.2f} C; nothing measured"
+        )
+        return 0
     print(
         f"wrote {args.out}: H {sm.H.shape[0]} x {sm.H.shape[1]}, provenance {sm.provenance}, "
         f"{result.temperature_c:.2f} C; {result.measured} measured now, {result.resumed} resumed"

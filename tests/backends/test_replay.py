@@ -142,3 +142,88 @@ def test_nearest_mode_refuses_records_of_unknown_pose(tmp_path):
     rb.acquire(Pose(0.05, 0.5, 0.0))
     with pytest.raises(ReplayMismatch):
         rb.acquire(Pose())
+
+
+def _board_recording(path, rig=None):
+    from sonar_env.cli.calibrate import hello_dict
+
+    board_kw = {"seed": 8} if rig is None else {"seed": 8, "rig": rig}
+    with BoardEmulator(EmulatedBoard(**board_kw)) as emu, BoardBackend(emu.port) as board:
+        writer = RecordingWriter(
+            path,
+            n_tx=4,
+            n_rx=4,
+            n_samples=1024,
+            sample_rate=200e3,
+            rig=hello_dict(board),
+            scene=board.get_scene(),
+            meta={"start_pose": [0.0, 0.0, 0.0]},
+        )
+        backend = RecordingBackend(board, writer)
+        backend.acquire(Pose())
+        writer.close()
+
+
+def test_a_replay_against_another_rigs_h_is_refused_naming_both(tmp_path):
+    from sonar_env.acoustics.rig import Rig
+    from sonar_env.backends.replay import ReplayRigMismatch
+
+    wide = Rig.paper(positions=((0.0, -0.15), (0.0, -0.05), (0.0, 0.05), (0.0, 0.15)))
+    _board_recording(tmp_path / "wide.h5", wide)
+    with pytest.raises(
+        ReplayRigMismatch,
+        match=r"recorded on board .* \(0, -15\).* but the default model H is for rig "
+        r".* \(0, -7\.5\)",
+    ) as err:
+        replay_env_kwargs(tmp_path / "wide.h5")
+    assert "positions_um" in str(err.value) and isinstance(err.value, ValueError)
+    _board_recording(tmp_path / "paper.h5")
+    kwargs, _ = replay_env_kwargs(tmp_path / "paper.h5")
+    with pytest.raises(ReplayRigMismatch, match=r"1024 samples .* 4 x 4 x 512"):
+        kwargs["backend"].check_sensing_matrix(
+            type("H", (), {"n_tx": 4, "n_rx": 4, "n_samples": 512, "sample_rate": 200e3})()
+        )
+
+
+def test_record_refuses_a_scene_that_changed_under_it(tmp_path):
+    """The file's ground truth must be what its captures saw (another client's SET_SCENE)."""
+    import json
+    import subprocess
+    import sys
+    import time
+
+    poses = tmp_path / "poses.json"
+    poses.write_text(json.dumps([[0.0, 0.01 * i, 0.0] for i in range(40)]))
+    out = tmp_path / "grid.h5"
+    with BoardEmulator(EmulatedBoard(seed=8, noise_free=True)) as emu:
+
+        def record(path):
+            return [
+                sys.executable,
+                "-m",
+                "sonar_env.cli",
+                "record",
+                "--port",
+                emu.port,
+                "--out",
+                str(path),
+                "--poses",
+                str(poses),
+                "--repeats",
+                "2",
+                "--no-progress",
+            ]
+
+        same = subprocess.run(
+            record(tmp_path / "a.h5"), capture_output=True, text=True, timeout=300
+        )
+        assert same.returncode == 0, same.stderr  # nothing changed: recorded
+        cmd = record(out)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while emu.board.captures < 5 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        emu.board.scene = Scene([(0.5, 0.0)])  # as a second client's SET_SCENE would
+        _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 2 and "scene changed while" in err, err
+    assert len(err.strip().splitlines()) == 1

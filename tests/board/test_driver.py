@@ -8,6 +8,7 @@ emulator-only commands, CONFIGURE and the sensing-matrix check, and the v0 env o
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -31,6 +32,8 @@ from sonar_env.board import (
 )
 from sonar_env.board.emulator import DEFAULT_SCENE, BoardEmulator, EmulatedBoard
 from sonar_env.board.faults import FaultSpec
+from sonar_env.board.messages import ErrorCode
+from sonar_env.board.protocol import Frame, MessageType
 
 BOARD_ID = 0x5EED_0000_0000_0001
 
@@ -314,12 +317,32 @@ def test_bench_measure_reports_its_keys(emulator: BoardEmulator) -> None:
 
 
 def test_cli_parsers_refuse_bad_input(tmp_path: Path) -> None:
+    import math
+    import warnings
+
     from sonar_env.board.emulator import parse_pose
     from sonar_env.cli.board import load_rig
+    from sonar_env.cli.calibrate import parse_pose as calibrate_pose
+    from sonar_env.geometry import RadiansWarning
 
-    assert parse_pose("0.1,-0.2,1.5") == Pose(0.1, -0.2, 1.5)
+    # One unit for headings on every command: degrees (board emulate took radians once).
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert parse_pose("0.1,-0.2,90") == Pose(0.1, -0.2, math.radians(90))
+        assert parse_pose("0,0,45deg") == calibrate_pose("0,0,45") == Pose(0, 0, math.pi / 4)
+        assert parse_pose("0,0,2.5").heading == math.radians(2.5)
+    with pytest.warns(RadiansWarning, match="taken as 90 degrees"):
+        assert parse_pose("0,0,1.5707963267948966rad") == Pose(0, 0, math.pi / 2)
+    with pytest.warns(RadiansWarning, match="read in degrees.*write 180"):
+        assert parse_pose("0,0,3.1416").heading == math.radians(3.1416)
     with pytest.raises(ValueError, match="X,Y,HEADING"):
         parse_pose("1,2")
+    # --rig takes the JSON itself or a path.
+    assert load_rig('{"rx_gain_db": [0, 0, 0, 6]}').rx_gain_db == (0.0, 0.0, 0.0, 6.0)
+    with pytest.raises(ValueError, match="no such file; give a path, or the JSON itself"):
+        load_rig(str(tmp_path / "missing.json"))
+    with pytest.raises(ValueError, match="--rig: not valid JSON"):
+        load_rig("{rx_gain_db: 1}")
     rig_file = tmp_path / "rig.json"
     rig_file.write_text('{"noise_lsb": 0.5, "rx_gain_db": [0, 0, 0, 0]}')
     rig = load_rig(rig_file)
@@ -392,3 +415,149 @@ def test_a_board_reset_mid_session_is_recovered(emulator: BoardEmulator) -> None
         assert after.echoes.shape == (4, 4, 256) and np.array_equal(after.echoes, before)
         # Capture 1 may have been fired before the driver read READY; it is discarded.
         assert after.meta["capture_id"] in (1, 2)
+
+
+def test_a_board_backend_refuses_pickle_and_copy(emulator: BoardEmulator) -> None:
+    import copy
+    import pickle
+
+    import gymnasium as gym
+
+    import sonar_env
+
+    with BoardBackend(emulator.port) as bb:
+        for share in (pickle.dumps, copy.copy):
+            with pytest.raises(
+                TypeError, match=r"cannot be pickled or copied.*BoardBackend\(url\)"
+            ):
+                share(bb)
+        # A deep copy (gymnasium copies specs) is the backend itself: one owner per port.
+        assert copy.deepcopy(bb) is bb and copy.deepcopy({"backend": bb})["backend"] is bb
+        # Nothing was shared or closed: the original still captures.
+        assert bb.acquire(Pose()).echoes.shape == (4, 4, 1024)
+        env = gym.make(sonar_env.ENV_ID_V1, backend=bb, reward="infogain", randomize=False)
+        with pytest.raises(TypeError, match=f"BoardBackend cannot be pickled.*{emulator.port}"):
+            pickle.dumps(env)
+
+
+class _Replayer(BoardEmulator):
+    """Keeps the DATA frames of one connection and sends them again, verbatim, before the
+    fresh reply on a later one: a stale buffer, or a line that echoes an old session."""
+
+    def __init__(self, board: EmulatedBoard) -> None:
+        super().__init__(board)
+        self.kept: list[bytes] = []
+        self.replay = False
+        self._keep = False
+
+    def _send(self, frame: Frame) -> bool:
+        if self.replay and frame.type == MessageType.DATA and self.kept:
+            for data in self.kept:
+                self._write(data)
+            self.kept = []
+        self._keep = not self.replay and frame.type == MessageType.DATA
+        return super()._send(frame)
+
+    def _write(self, data: bytes) -> None:
+        if self._keep:
+            self.kept.append(data)
+        super()._write(data)
+
+
+def test_frames_of_an_earlier_connection_are_refused() -> None:
+    emu = _Replayer(EmulatedBoard(board_id=BOARD_ID, noise_free=True, scene=Scene([(0.6, 0.0)])))
+    emu.start()
+    try:
+        with BoardBackend(emulator_port := emu.port) as bb:
+            first = bb.acquire(Pose()).echoes
+        assert len(emu.kept) == 16  # one capture's chunks, as they went on the wire
+        emu.board.scene = Scene([(0.5, 0.1)])
+        emu.replay = True
+        with BoardBackend(emulator_port) as bb:
+            # Same requests, same sequence numbers, capture id 1 again: only the session
+            # (the HELLO nonce seeding every CRC) tells the old chunks from the new.
+            got = bb.acquire(Pose())
+            assert bb.rejected_frames >= 16
+        fresh = SimulatedBackend(Scene([(0.5, 0.1)])).acquire(Pose()).echoes
+        assert np.array_equal(got.echoes, fresh) and not np.array_equal(got.echoes, first)
+    finally:
+        emu.stop()
+
+
+def test_a_hostile_set_scene_is_refused_and_the_emulator_serves_on(
+    emulator: BoardEmulator,
+) -> None:
+    with BoardBackend(emulator.port) as bb:
+        deep = ("[" * 5000 + "]" * 5000).encode()  # a RecursionError once, in serve()
+        with pytest.raises(BoardCommandError, match=r"BAD_SCENE.*nests deeper") as err:
+            bb.request(MessageType.SET_SCENE, deep, MessageType.ACK)
+        assert err.value.code == ErrorCode.BAD_SCENE
+        with pytest.raises(BoardCommandError, match=r"BAD_SCENE.*JSON number"):
+            bb.request(MessageType.SET_SCENE, b'{"poles": [[true, 0]]}', MessageType.ACK)
+        assert bb.get_scene() == DEFAULT_SCENE
+        assert bb.acquire(Pose()).echoes.shape == (4, 4, 1024)
+
+
+def test_a_baud_rate_other_than_the_boards_is_warned(emulator: BoardEmulator) -> None:
+    from sonar_env.board import BoardProtocolWarning
+
+    with pytest.warns(
+        BoardProtocolWarning, match="opened at 115200 baud, the board reports 921600"
+    ):
+        BoardBackend(emulator.port, baud=115200).close()
+    cmd = [sys.executable, "-m", "sonar_env.cli", "board", "info", "--port", emulator.port]
+    r = subprocess.run(
+        [*cmd, "--baud", "115200"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0
+    assert r.stderr.startswith("sonar-env: warning: the port") and r.stderr.count("\n") == 1
+
+
+def test_a_1_0_board_still_works_with_a_warning() -> None:
+    """Firmware 1.0 ignores the HELLO nonce and answers with plain CRCs."""
+    import dataclasses
+
+    from sonar_env.board import BoardProtocolWarning
+
+    class Board10(EmulatedBoard):
+        def handle(self, frame: Frame) -> list[Frame]:
+            if frame.type == MessageType.HELLO:
+                old = dataclasses.replace(self.hello(), protocol_minor=0)
+                return [Frame(MessageType.HELLO_REPLY, frame.seq, old.pack())]
+            return super().handle(frame)
+
+    emu = BoardEmulator(Board10(noise_free=True, scene=Scene([(0.6, 0.0)])))
+    emu.start()
+    try:
+        with pytest.warns(BoardProtocolWarning, match="protocol 1.0"):
+            bb = BoardBackend(emu.port)
+        with bb:
+            got = bb.acquire(Pose()).echoes
+        assert np.array_equal(got, SimulatedBackend(Scene([(0.6, 0.0)])).acquire(Pose()).echoes)
+    finally:
+        emu.stop()
+
+
+def test_the_emulator_reports_its_setup_and_real_firmware_does_not() -> None:
+    from sonar_env.acoustics.physics import PhysicsModel
+
+    emu = start(noise_free=True, physics=PhysicsModel.legacy(), medium=Medium(24.0))
+    try:
+        with BoardBackend(emu.port) as bb:
+            setup = bb.emulator_setup()
+        assert setup is not None and setup["medium"]["temperature_c"] == 24.0
+        assert setup["physics"] == dataclasses.asdict(PhysicsModel.legacy())
+        assert setup["rig"]["positions"] == [list(p) for p in Rig.paper().positions]
+    finally:
+        emu.stop()
+    emu = start(firmware_mode=True)
+    try:
+        with BoardBackend(emu.port) as bb:
+            assert bb.emulator_setup() is None
+            with pytest.raises(BoardUnsupported):
+                bb.request(MessageType.GET_SETUP, b"", MessageType.SETUP)
+    finally:
+        emu.stop()
