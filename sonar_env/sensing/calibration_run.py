@@ -60,6 +60,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from recon import RoiGrid, SensingMatrix
+from recon.hdf5_checks import CHECKSUM, read_checked
 from sonar_env.backends.base import AcquisitionBackend
 from sonar_env.backends.recording import import_h5py
 from sonar_env.errors import SonarEnvError
@@ -588,10 +589,12 @@ def _finish(
         with h5py.File(tmp, "r+") as f:
             g = f.create_group(_GROUP)
             g.attrs["settings"] = settings_text
-            g.create_dataset("background", data=background.reshape(sm.n_tx, sm.n_rx, -1))
-            g.create_dataset("background_temperature_c", data=np.array([bg_temp]))
-            g.create_dataset("column_temperature_c", data=col_temps)
-            g.create_dataset("column_time", data=col_times)
+            g.create_dataset(
+                "background", data=background.reshape(sm.n_tx, sm.n_rx, -1), **CHECKSUM
+            )
+            g.create_dataset("background_temperature_c", data=np.array([bg_temp]), **CHECKSUM)
+            g.create_dataset("column_temperature_c", data=col_temps, **CHECKSUM)
+            g.create_dataset("column_time", data=col_times, **CHECKSUM)
         _publish(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -621,7 +624,9 @@ def load_background(path: str | os.PathLike[str]) -> NDArray[np.float64] | None:
         g = f.get(_GROUP)
         if g is None or "background" not in g:
             return None
-        return np.asarray(g["background"][()], dtype=float)
+        # Checksummed (Fletcher-32) since files carry it; older files load with a warning.
+        data = read_checked(g["background"], p, "the background capture")
+        return np.asarray(data, dtype=float)
 
 
 def _captures(

@@ -443,3 +443,20 @@ def test_a_simulator_of_other_physics_does_not_resume_its_calibration(tmp_path):
         run_calibration(warmer, part, _settings(), _placer(warmer), resume=True, progress=False)
     done = run_calibration(sim, part, _settings(), _placer(sim), resume=True, progress=False)
     assert done.resumed == 3
+
+
+def test_a_flipped_bit_in_the_background_of_a_calibration_file_is_an_error(tmp_path):
+    """The final file's background carries Fletcher-32: a flip is refused, not another H."""
+    sim = _sim()
+    out = tmp_path / "H.h5"
+    run_calibration(sim, out, _settings(), _placer(sim), progress=False)
+    good = load_background(out)
+    assert good is not None
+    raw = bytearray(out.read_bytes())
+    at = bytes(raw).find(np.ascontiguousarray(good, dtype="<f8").tobytes()[:64])
+    assert at >= 0  # stored uncompressed, so the bytes are there to flip
+    raw[at + 37] ^= 0x10
+    bad = tmp_path / "flipped.h5"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(ValueError, match="background"):
+        load_background(bad)
