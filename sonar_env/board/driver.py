@@ -1,4 +1,7 @@
-"""The board as an acquisition backend: the host side of docs/board-protocol.md over pyserial.
+"""The board as an acquisition backend: the request layer of docs/board-protocol.md.
+
+The link layer (:mod:`sonar_env.board.link`: the port, frames, sequence numbers) carries
+the frames; this module gives them their meaning.
 
 :class:`BoardBackend` opens the port (exclusively), lets the board reset on DTR and waits
 for its READY, reads its HELLO (the rig), then serves :meth:`~BoardBackend.acquire` with
@@ -13,13 +16,9 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import secrets
-import select
 import time
 import warnings
-from collections import deque
-from dataclasses import dataclass
 from typing import Any, NoReturn, SupportsIndex, cast
 
 import numpy as np
@@ -40,63 +39,23 @@ from sonar_env.board.errors import (
     BoardUnsupported,
     FrameError,
 )
+from sonar_env.board.link import (
+    DEFAULT_BAUD,
+    LinkStats,
+    SerialLink,
+    Unplugged,
+    open_hint,
+)
 from sonar_env.board.messages import ErrorCode
 from sonar_env.board.protocol import (
     MAX_PAYLOAD,
     PROTOCOL_VERSION,
     Frame,
-    FrameDecoder,
     MessageType,
-    encode,
-    from_board,
 )
 from sonar_env.geometry import Pose
 from sonar_env.scene import Scene
 from sonar_env.scene_io import scene_from_json, scene_to_json
-
-#: The LaunchPad UART's rate (the CDC port ignores it; a real UART needs it).
-DEFAULT_BAUD = 921_600
-#: How long one read may block before the deadline is checked again.
-_POLL_S = 0.01
-#: Longest wait for more bytes of a trickling reply before decoding what has come.
-_BATCH_S = 0.02
-#: Reads below this many bytes mean the line trickles: wait for more before reading.
-_SMALL_READ = 512
-
-
-class _Unplugged(Exception):
-    """The port failed under a read or write (internal: turned into a reconnect)."""
-
-
-@dataclass
-class LinkStats:
-    """Counters of one :class:`BoardBackend` (reset with ``stats = LinkStats()``).
-
-    Attributes:
-        requests: Request frames sent (retries included).
-        retries: Requests sent again after no (or an incomplete) answer.
-        chunks_reread: DATA chunks asked for again with READ.
-        stale_frames: Good frames dropped for a foreign sequence number or capture.
-        reconnects: Times the port was reopened after failing.
-        board_resets: READY frames seen after the handshake (the board restarted).
-        bytes_received: Bytes read from the port.
-        bytes_sent: Bytes written to the port.
-        wait_s: Seconds spent blocked waiting for bytes (the rest of a call is host work).
-        last_write_at: ``time.perf_counter()`` when the last request was written.
-        last_read_at: ``time.perf_counter()`` when bytes last arrived.
-    """
-
-    requests: int = 0
-    retries: int = 0
-    chunks_reread: int = 0
-    stale_frames: int = 0
-    reconnects: int = 0
-    board_resets: int = 0
-    bytes_received: int = 0
-    bytes_sent: int = 0
-    wait_s: float = 0.0
-    last_write_at: float = 0.0
-    last_read_at: float = 0.0
 
 
 class BoardBackend(AcquisitionBackend):
@@ -167,13 +126,15 @@ class BoardBackend(AcquisitionBackend):
         self.ready_timeout = float(ready_timeout)
         self.reconnect_timeout = float(timeout if reconnect_timeout is None else reconnect_timeout)
         self.stats = LinkStats()
-        self._decoder = FrameDecoder(max_payload)
-        self._pending: deque[Frame] = deque()
-        self._port: serial.SerialBase | None = None
-        self._fd: int | None = None
-        self._trickling = False
+        self._link = SerialLink(
+            url,
+            baud=self.baud,
+            write_timeout=self.timeout,
+            exclusive=exclusive,
+            max_payload=max_payload,
+            stats=self.stats,
+        )
         self._session: int | None = None  # this connection's HELLO nonce (protocol 1.1)
-        self._seq = 0
         self._last_capture_id = 0
         self._pose_sent: Pose | None = None
         self._config_set: msg.Config | None = None
@@ -182,7 +143,7 @@ class BoardBackend(AcquisitionBackend):
         self._open_port()
         try:
             self._handshake(require_ready=False)
-        except _Unplugged as exc:
+        except Unplugged as exc:
             self._close_port()
             raise BoardDisconnected(
                 f"the board on {url} went away during the handshake ({exc.__cause__ or exc}): "
@@ -204,7 +165,7 @@ class BoardBackend(AcquisitionBackend):
 
         A frame of another session fails this one's CRC, as a corrupt one does.
         """
-        return self._decoder.rejected
+        return self._link.decoder.rejected
 
     @property
     def board_id(self) -> str:
@@ -250,31 +211,12 @@ class BoardBackend(AcquisitionBackend):
     # ------------------------------------------------------------------ port
     def _open_port(self) -> None:
         try:
-            port = serial.serial_for_url(
-                self.url,
-                baudrate=self.baud,
-                timeout=_POLL_S,
-                write_timeout=self.timeout,
-                exclusive=self.exclusive,
-                do_not_open=True,
-            )
-            port.open()
+            self._link.open()
         except (serial.SerialException, OSError) as exc:
-            raise BoardDisconnected(_open_hint(self.url, exc)) from exc
-        self._port = port
-        # POSIX ports are read on their descriptor (see _read_some); pyserial keeps it
-        # non-blocking.
-        self._fd = port.fileno() if os.name == "posix" and isinstance(port, serial.Serial) else None
-        self._decoder.clear()
-        self._pending.clear()
+            raise BoardDisconnected(open_hint(self.url, exc)) from exc
 
     def _close_port(self) -> None:
-        port, self._port = self._port, None
-        if port is not None:
-            try:
-                port.close()
-            except (serial.SerialException, OSError):
-                pass  # closing a port that is already gone
+        self._link.close()
 
     def close(self) -> None:
         """Close the port (idempotent)."""
@@ -307,16 +249,6 @@ class BoardBackend(AcquisitionBackend):
         """
         return self
 
-    def _pulse_dtr(self) -> None:
-        assert self._port is not None
-        try:
-            # DTR low then high: the LaunchPad-style reset line restarts the firmware.
-            self._port.dtr = False
-            time.sleep(0.01)
-            self._port.dtr = True
-        except (serial.SerialException, OSError, ValueError):
-            pass  # a pty or a socket has no DTR line
-
     def _handshake(self, *, require_ready: bool, expect_id: int | None = None) -> None:
         """Reset (DTR), read HELLO (again after READY); check the version and (on reconnect) id.
 
@@ -325,11 +257,11 @@ class BoardBackend(AcquisitionBackend):
         (without spending a retry). After a reconnect nothing is written before READY, so a
         recycled device name (another pty) is never written to.
         """
-        assert self._port is not None
+        assert self._link.is_open
         if self.reset or require_ready:
             # pyserial's open() flushed the input already; what arrives from here on is the
             # reset's (garbage, then READY), which the framer sorts out.
-            self._pulse_dtr()
+            self._link.pulse_dtr()
         if require_ready and not self._wait_ready(time.monotonic() + self.ready_timeout):
             raise BoardTimeout(f"no READY from the board on {self.url} after reopening it")
         hello = msg.Hello.unpack(self._hello_exchange())
@@ -387,8 +319,8 @@ class BoardBackend(AcquisitionBackend):
         board cannot be an answer to this HELLO (those are keyed): it is stale.
         """
         self._session = secrets.randbits(32)
-        self._decoder.session = self._session
-        self._decoder.plain = frozenset(
+        self._link.decoder.session = self._session
+        self._link.decoder.plain = frozenset(
             {MessageType.READY, MessageType.HELLO_REPLY, MessageType.ERROR}
         )
         seqs = {self._send(MessageType.HELLO, self._hello_payload())}
@@ -435,7 +367,7 @@ class BoardBackend(AcquisitionBackend):
                 continue
             self.stats.stale_frames += 1
         # From here on only READY (sent after a reset, before any session) may be plain.
-        self._decoder.plain = frozenset({MessageType.READY})
+        self._link.decoder.plain = frozenset({MessageType.READY})
         return frame.payload
 
     def _legacy_session(self) -> None:
@@ -447,7 +379,7 @@ class BoardBackend(AcquisitionBackend):
             stacklevel=4,
         )
         self._session = None
-        self._decoder.session = None
+        self._link.decoder.session = None
 
     def _check_ready(self, frame: Frame) -> None:
         try:
@@ -482,7 +414,7 @@ class BoardBackend(AcquisitionBackend):
             except BoardProtocolError:
                 self._close_port()
                 raise
-            except (BoardError, _Unplugged) as exc:
+            except (BoardError, Unplugged) as exc:
                 last = exc
                 self._close_port()
             else:
@@ -499,15 +431,15 @@ class BoardBackend(AcquisitionBackend):
 
     def _reconnecting(self, call: Any, *args: Any) -> Any:
         """Run ``call``; if the port fails under it, reconnect once and run it again."""
-        if self._port is None:
+        if not self._link.is_open:
             raise BoardDisconnected(f"the port {self.url} is closed: open a new BoardBackend")
         try:
             return call(*args)
-        except _Unplugged as exc:
+        except Unplugged as exc:
             self._reconnect(exc.__cause__ or exc)
         try:
             return call(*args)
-        except _Unplugged as exc:
+        except Unplugged as exc:
             self._close_port()
             raise BoardDisconnected(
                 f"the board on {self.url} went away again right after reconnecting "
@@ -515,113 +447,25 @@ class BoardBackend(AcquisitionBackend):
             ) from exc
 
     # ------------------------------------------------------------------ frames
-    def _next_seq(self) -> int:
-        self._seq = self._seq % 0xFFFF + 1  # 1..65535; 0 is the board's unsolicited READY
-        return self._seq
-
     def _send(self, kind: MessageType, payload: bytes) -> int:
-        assert self._port is not None
-        seq = self._next_seq()
         # HELLO starts (or restates) the session, so the board can read it with any key.
         session = None if kind == MessageType.HELLO else self._session
-        data = encode(Frame(kind, seq, payload), session)
         try:
-            self._port.write(data)
+            return self._link.send(kind, payload, session)
         except serial.SerialTimeoutException as exc:
             raise BoardTimeout(
                 f"writing to {self.url} blocked for {self.timeout:g} s: check the flow control "
                 "and that the board reads its UART"
             ) from exc
-        except (serial.SerialException, OSError) as exc:
-            raise _Unplugged(exc) from exc
-        self.stats.requests += 1
-        self.stats.bytes_sent += len(data)
-        self.stats.last_write_at = time.perf_counter()
-        return seq
 
     def _next_frame(self, deadline: float, owed: int = 0) -> Frame | None:
-        """The next good frame from the board, or None at ``deadline`` (monotonic).
-
-        Args:
-            deadline: When to give up, ``time.monotonic()`` seconds.
-            owed: Bytes the board still owes in the reply under way (0: none known).
-        """
-        pending = self._pending
-        while not pending:
-            now = time.monotonic()
-            if now >= deadline:
-                return None
-            try:
-                data = self._read_some(deadline - now, owed)
-            except (serial.SerialException, OSError) as exc:
-                raise _Unplugged(exc) from exc
-            if data:
-                self.stats.bytes_received += len(data)
-                self.stats.last_read_at = time.perf_counter()
-                pending.extend(f for f in self._decoder.feed(data) if from_board(f.type))
-        frame = pending.popleft()
-        if frame.type == MessageType.READY and hasattr(self, "hello"):
+        """The link's next frame; a READY after the handshake marks the board restarted."""
+        frame = self._link.next_frame(deadline, owed)
+        if frame is not None and frame.type == MessageType.READY and hasattr(self, "hello"):
             # The board restarted under us: its configuration and held capture are gone.
             self.stats.board_resets += 1
             self._restarted = True
         return frame
-
-    def _read_some(self, timeout_s: float, owed: int) -> bytes:
-        """What the port has, waiting up to ``min(timeout_s, _POLL_S)`` for a first byte.
-
-        A POSIX port is read with ``select`` and ``os.read`` on its descriptor: a few
-        microseconds per wake-up, where pyserial's ``read`` costs tens. While a reply is
-        under way (``owed``), a small read waits up to ``_BATCH_S`` for company, so a link
-        that delivers a USB packet at a time costs fewer wake-ups. Time spent waiting is
-        added to ``stats.wait_s``.
-        """
-        port = self._port
-        assert port is not None
-        fd = self._fd
-        if fd is None:  # loop://, socket://, Windows: pyserial's portable calls
-            n = port.in_waiting
-            if n:
-                return bytes(port.read(n))
-            t0 = time.perf_counter()
-            first = bytes(port.read(1))
-            if first:
-                first += port.read(port.in_waiting)
-            self.stats.wait_s += time.perf_counter() - t0
-            return first
-        # pyserial sets VMIN = VTIME = 0: an empty read is "nothing yet" (select tells a
-        # gone device: readable, yet empty). After a short read the line is trickling, so
-        # wait first rather than read for nothing.
-        data = b""
-        if not self._trickling:
-            try:
-                data = os.read(fd, 65536)
-            except BlockingIOError:
-                pass
-            if data:
-                self._trickling = len(data) < _SMALL_READ
-                return data
-        t0 = time.perf_counter()
-        ready, _, _ = select.select([fd], [], [], min(timeout_s, _POLL_S))
-        if not ready:
-            self.stats.wait_s += time.perf_counter() - t0
-            return b""
-        data = os.read(fd, 65536)
-        if not data:
-            raise serial.SerialException(
-                "the port reports readiness to read but returned no data (device disconnected)"
-            )
-        if owed and len(data) < _SMALL_READ:
-            # The line trickles (a USB packet or a UART FIFO at a time): sleep while up to
-            # _BATCH_S of the owed bytes arrive, rather than wake per packet; never past
-            # the reply's end at the line rate.
-            time.sleep(min(_BATCH_S, owed * 10 / self.baud))
-            try:
-                data += os.read(fd, 65536)
-            except BlockingIOError:
-                pass
-        self.stats.wait_s += time.perf_counter() - t0
-        self._trickling = len(data) < _SMALL_READ
-        return data
 
     def _raise_error(self, frame: Frame, kind: MessageType) -> None:
         err = msg.ErrorReply.unpack(frame.payload)
@@ -646,7 +490,7 @@ class BoardBackend(AcquisitionBackend):
         raise BoardCommandError(text + hint, err.code, err.request)
 
     def _timeout(self, kind: MessageType, tries: int) -> BoardTimeout:
-        bad = self._decoder.rejected
+        bad = self._link.decoder.rejected
         noisy = (
             f"; {bad} corrupt frames were dropped so far: check the baud rate ({self.baud}) "
             "and the cable"
@@ -857,7 +701,7 @@ class BoardBackend(AcquisitionBackend):
                 "emulator": self.is_emulator,
                 "url": self.url,
                 "capture_id": header.capture_id,
-                "seq": self._seq,
+                "seq": self._link.seq,
                 "tx": tx,
                 "retries": retries,
                 "clipped": bool(header.flags & 1),
@@ -989,22 +833,3 @@ class BoardBackend(AcquisitionBackend):
             )
         chunks.setdefault(h.index, frame.payload[msg.DataHeader.SIZE :])
         return header or h, h.index
-
-
-def _open_hint(url: str, exc: BaseException) -> str:
-    text = str(exc)
-    lowered = text.lower()
-    if "permission" in lowered or "errno 13" in lowered:
-        hint = (
-            "add your user to the port's group (Linux: sudo usermod -aG dialout $USER, "
-            "then log in again)"
-        )
-    elif "lock" in lowered or "busy" in lowered or "errno 16" in lowered:
-        hint = "another program holds the port: close it (or pass exclusive=False to share it)"
-    elif "no such file" in lowered or "errno 2" in lowered or "could not open" in lowered:
-        hint = (
-            "check the cable and the port name (Linux: ls /dev/serial/by-id/; macOS: ls /dev/cu.*)"
-        )
-    else:
-        hint = "check the cable, the port name and its permissions"
-    return f"cannot open the board's port {url}: {text}: {hint}"

@@ -100,7 +100,7 @@ def test_faulty_line_returns_only_clean_captures(emulator: BoardEmulator) -> Non
                     errors += 1
             assert got >= 24, f"{got}/25 returned, {errors} errors"
             assert bb.stats.retries > 0 and bb.stats.chunks_reread > 0
-            assert bb._decoder.rejected > 0
+            assert bb.rejected_frames > 0
     finally:
         emu.stop()
 
@@ -386,7 +386,7 @@ def test_thousand_acquisitions_through_a_faulty_line() -> None:
         print(
             f"faults: {got}/1000 returned, {wrong} wrong, {errors} errors, {needed_retries} "
             f"needed retries ({stats.retries} re-sends, {stats.chunks_reread} chunks re-read, "
-            f"{bb._decoder.rejected} corrupt frames dropped)"
+            f"{bb.rejected_frames} corrupt frames dropped)"
         )
         assert wrong == 0 and got >= 950
     finally:
