@@ -18,12 +18,12 @@ from sonar_env.acoustics import (
 from sonar_env.backends.base import Acquisition, AcquisitionBackend
 from sonar_env.backends.simulated import SimulatedBackend
 from sonar_env.calibration import calibrate, model_sensing_matrix
-from sonar_env.envs import ENV_ID, ENV_ID_V1, SonarMappingEnv, register_envs
+from sonar_env.envs import ENV_ID, ENV_ID_V1, ENV_ID_V2, SonarMappingEnv, register_envs
 from sonar_env.geometry import Pose
 from sonar_env.mapping import FusionConfig, OccupancyMap, WorldGrid, score_map
 from sonar_env.scene import Cylinder, Scene, Wall
 from sonar_env.sensor import Reading, SonarSensor
-from sonar_env.tasks import TASKS, TaskConfig, get_task
+from sonar_env.tasks import TASKS, TASKS_V2, TaskConfig, get_task
 
 register_envs()
 
@@ -35,7 +35,9 @@ except _metadata.PackageNotFoundError:  # a source tree that was never installed
 __all__ = [
     "ENV_ID",
     "ENV_ID_V1",
+    "ENV_ID_V2",
     "TASKS",
+    "TASKS_V2",
     "Acquisition",
     "AcquisitionBackend",
     "Cylinder",

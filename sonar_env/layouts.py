@@ -1,7 +1,9 @@
 """Seeded episode layouts of SonarMapping-v1: poles, walls and boxes around a random start pose.
 
 Nothing ties the obstacles to the start pose's geometry but what the task says: the first
-cluster lies at a random range and bearing, the others anywhere, and the start pose itself
+cluster lies at a random range and bearing, the others anywhere (or, with
+``LayoutConfig.sector_clusters="all"``, in the same sector, and the clutter in its own
+``clutter_range``), and the start pose itself
 is uniform over the free floor with a uniform heading. Every layout holds at least one pole
 shadowed from the start pose (planted on the line of sight, then checked by the simulator's
 occlusion labeller).
@@ -18,13 +20,12 @@ from numpy.typing import NDArray
 from sonar_env.geometry import Pose
 from sonar_env.scenarios import ShadowLabeller
 from sonar_env.scene import Scene, Wall
-from sonar_env.tasks import LayoutConfig
+from sonar_env.tasks import CLEARANCE, LayoutConfig
 
 #: A rectangle (x0, y0, x1, y1), metres.
 Rect = tuple[float, float, float, float]
 
-#: Free floor kept clear around the start pose and between a box and any pole, metres.
-CLEARANCE = 0.35
+__all__ = ["CLEARANCE", "Layout", "LayoutGenerator", "Rect", "box_walls", "rect_distance"]
 
 
 @dataclass(frozen=True)
@@ -100,7 +101,12 @@ class LayoutGenerator:
         if not self._first_cluster(rng, start, bounds, poles):
             return None
         for _ in range(n_clusters - 1):
-            if not self._cluster_anywhere(rng, bounds, start, poles):
+            placed = (
+                self._cluster_in_sector(rng, bounds, start, poles)
+                if c.sector_clusters == "all"
+                else self._cluster_anywhere(rng, bounds, start, poles)
+            )
+            if not placed:
                 return None
         extra = (
             int(rng.integers(c.poles[0], c.poles[1] + 1)) - len(poles)
@@ -195,7 +201,29 @@ class LayoutGenerator:
                 y0 + m + rng.random() * (y1 - y0 - 2 * m),
             )
             # Clusters apart from each other: each is a place to go and look at.
-            if all(math.hypot(cx - px, cy - py) >= 0.4 for px, py, _ in poles):
+            if all(math.hypot(cx - px, cy - py) >= self.config.cluster_gap for px, py, _ in poles):
+                return self._fill_cluster(rng, (cx, cy), bounds, start, poles, 0)
+        return False
+
+    def _cluster_in_sector(
+        self,
+        rng: np.random.Generator,
+        bounds: Rect,
+        start: Pose,
+        poles: list[tuple[float, float, float]],
+    ) -> bool:
+        """A cluster centred in the sector of ``cluster_range`` and ``cluster_bearing_deg``."""
+        c = self.config
+        x0, y0, x1, y1 = bounds
+        m = c.cluster_radius + 0.1
+        bearing = math.radians(c.cluster_bearing_deg)
+        for _ in range(20):
+            r = float(rng.uniform(*c.cluster_range))
+            b = start.heading + float(rng.uniform(-bearing, bearing))
+            cx, cy = start.x + r * math.cos(b), start.y + r * math.sin(b)
+            if not (x0 + m <= cx <= x1 - m and y0 + m <= cy <= y1 - m):
+                continue
+            if all(math.hypot(cx - px, cy - py) >= c.cluster_gap for px, py, _ in poles):
                 return self._fill_cluster(rng, (cx, cy), bounds, start, poles, 0)
         return False
 
@@ -229,8 +257,16 @@ class LayoutGenerator:
         poles: list[tuple[float, float, float]],
     ) -> bool:
         x0, y0, x1, y1 = bounds
+        c = self.config
         for _ in range(40):
-            x, y = x0 + rng.random() * (x1 - x0), y0 + rng.random() * (y1 - y0)
+            if c.clutter_range is None:
+                x, y = x0 + rng.random() * (x1 - x0), y0 + rng.random() * (y1 - y0)
+            else:
+                r = float(rng.uniform(*c.clutter_range))
+                b = start.heading + float(rng.uniform(-1.0, 1.0)) * math.radians(
+                    c.clutter_bearing_deg
+                )
+                x, y = start.x + r * math.cos(b), start.y + r * math.sin(b)
             # Clutter keeps clear of clusters by more than the spacing: a lone pole, not a
             # cluster member.
             if self._fits(x, y, bounds, start, poles) and all(

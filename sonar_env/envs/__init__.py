@@ -10,6 +10,10 @@ ENV_ID = "sonar_env/SonarMapping-v0"
 MAX_EPISODE_STEPS = 20
 #: SonarMapping-v1 (supersedes v0): task families with train and test splits.
 ENV_ID_V1 = "sonar_env/SonarMapping-v1"
+#: SonarMapping-v2: the same env class with v2's task table (``sonar_env.tasks.TASKS_V2``).
+ENV_ID_V2 = "sonar_env/SonarMapping-v2"
+#: The env id of each version.
+ENV_IDS = {"v0": ENV_ID, "v1": ENV_ID_V1, "v2": ENV_ID_V2}
 #: SonarMapping-v1 with the bar on a differential-drive robot in MuJoCo (the .[mujoco] extra).
 ENV_ID_MUJOCO = "sonar_env/SonarMappingMujoco-v1"
 
@@ -26,6 +30,15 @@ def register_envs() -> None:
             # Each task has its own limit (cluster 20, multi 40, room 60), which the env
             # applies itself; a max_episode_steps given to make() only cuts episodes shorter.
             max_episode_steps=None,
+        )
+    if ENV_ID_V2 not in gym.registry:
+        # Versions as data: v2 is v1's class and vector form with v2's task table.
+        gym.register(
+            id=ENV_ID_V2,
+            entry_point="sonar_env.envs.active_mapping:ActiveMappingEnv",
+            vector_entry_point="sonar_env.envs.active_batched:make_batched_v1",
+            max_episode_steps=None,
+            kwargs={"version": "v2"},
         )
     if ENV_ID_MUJOCO not in gym.registry:
         gym.register(
@@ -48,8 +61,10 @@ def _register_v0() -> None:
 
 __all__ = [
     "ENV_ID",
+    "ENV_IDS",
     "ENV_ID_MUJOCO",
     "ENV_ID_V1",
+    "ENV_ID_V2",
     "MAX_EPISODE_STEPS",
     "SonarMappingEnv",
     "register_envs",

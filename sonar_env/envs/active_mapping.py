@@ -13,7 +13,7 @@ from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 from numpy.typing import NDArray
 
-from recon import SensingMatrix
+from recon import RoiGrid, SensingMatrix
 from sonar_env._jit import jit
 from sonar_env.acoustics import EchoSimulator, Medium, Rig, occlusion_simulator
 from sonar_env.alignment import PointAlignmentConfig, align_points
@@ -28,7 +28,7 @@ from sonar_env.scenarios import check_scene
 from sonar_env.scene import Scene
 from sonar_env.sensing import default_sensing_matrix, simulated_background
 from sonar_env.sensor import Reading, SonarSensor
-from sonar_env.tasks import DEG, V1_ROI, TaskConfig, get_task
+from sonar_env.tasks import DEG, ODOMETRY_HARD, TASK_TABLES, V1_ROI, TaskConfig, get_task
 
 RewardNameV1 = Literal["shadow", "infogain"]
 
@@ -254,6 +254,8 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         *,
         task: str = "cluster",
         split: str = "train",
+        version: str = "v1",
+        odometry: str = "default",
         config: TaskConfig | None = None,
         reward: RewardNameV1 = "shadow",
         randomize: bool | None = None,
@@ -275,7 +277,10 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             )
         if reward not in ("shadow", "infogain"):
             raise ValueError(f"reward must be 'shadow' or 'infogain', got {reward!r}")
-        self.config = config if config is not None else get_task(task, split)
+        if version not in TASK_TABLES:
+            raise ValueError(f"version must be one of {sorted(TASK_TABLES)}, got {version!r}")
+        self.version = version
+        self.config = config if config is not None else get_task(task, split, version)
         if max_steps is not None and (int(max_steps) != max_steps or max_steps < 1):
             raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
         self.max_steps = int(max_steps) if max_steps is not None else self.config.max_steps
@@ -285,6 +290,18 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
                 raise ValueError(
                     f"pose_noise must be (metres, degrees), both >= 0, got {pose_noise!r}"
                 )
+        if odometry not in ("default", "none", "hard"):
+            raise ValueError(f"odometry must be 'default', 'none' or 'hard', got {odometry!r}")
+        if odometry != "default" and pose_noise is not None:
+            raise ValueError(
+                f"give odometry={odometry!r} or pose_noise, not both: odometry names a setting "
+                "of pose_noise"
+            )
+        self.odometry = odometry
+        if odometry == "none":
+            pose_noise = (0.0, 0.0)
+        elif odometry == "hard":
+            pose_noise = ODOMETRY_HARD
         self.pose_noise = (
             None if pose_noise is None else (float(pose_noise[0]), float(pose_noise[1]))
         )
@@ -454,6 +471,53 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             self._renderer.close()
             self._renderer = None
         self.backend.close()
+
+    # ------------------------------------------------------------------ public state
+    @property
+    def steps(self) -> int:
+        """Steps taken in the current episode (STOP included)."""
+        return self._steps
+
+    @property
+    def moves(self) -> int:
+        """Moves carried out in the current episode (refused ones and ACQUIRE excluded)."""
+        return self._moves
+
+    def score(self) -> MatchScore:
+        """The map's one-to-one match against the scene's poles (ground truth)."""
+        return self._score()
+
+    def allowed(self, pose: Pose) -> bool:
+        """Whether the bar may stand at ``pose`` in this episode's world (floor, poles, boxes)."""
+        return self._allowed(pose, self.scene, self.bounds, self.boxes)
+
+    def allowed_positions(
+        self, x: NDArray[np.float64], y: NDArray[np.float64]
+    ) -> NDArray[np.bool_]:
+        """:meth:`allowed` of many positions at once (the heading never matters), arrays."""
+        x0, y0, x1, y1 = self.bounds
+        m = MIN_WALL_DISTANCE
+        ok = (x >= x0 + m) & (x <= x1 - m) & (y >= y0 + m) & (y <= y1 - m)
+        for bx0, by0, bx1, by1 in self.boxes:
+            dx = np.maximum(np.maximum(bx0 - x, 0.0), x - bx1)
+            dy = np.maximum(np.maximum(by0 - y, 0.0), y - by1)
+            ok &= np.hypot(dx, dy) >= m
+        for o in self.scene.cylinders:
+            ok &= np.hypot(o.x - x, o.y - y) >= MIN_POLE_DISTANCE
+        return ok
+
+    def shadowed_from(self, pose: Pose) -> NDArray[np.bool_]:
+        """Per pole of the scene, whether the occlusion labeller calls it shadowed from ``pose``."""
+        return np.asarray(self._labeller.shadowed(self.scene, pose), dtype=bool)
+
+    def in_view(self, pose: Pose, margin: float = 0.0) -> NDArray[np.bool_]:
+        """Per pole of the scene, whether its centre lies in the field of view from ``pose``.
+
+        Args:
+            pose: The bar's pose.
+            margin: Distance inside the field of view's edges the centre must be, metres.
+        """
+        return in_field_of_view(self.roi, pose, self.scene.centers, margin)
 
     # ------------------------------------------------------------------ template methods
     def begin_episode(self, options: dict[str, Any]) -> None:
@@ -756,6 +820,27 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
                 true_pose=self.true_pose.as_array(),
             )
         return info
+
+
+def in_field_of_view(
+    roi: RoiGrid, pose: Pose, points: NDArray[np.float64], margin: float = 0.0
+) -> NDArray[np.bool_]:
+    """Per world point (n, 2), whether it lies in the ROI ``roi`` of a bar at ``pose``.
+
+    Args:
+        roi: The sensor's field of view (a :class:`recon.RoiGrid`, in the bar frame).
+        pose: The bar's pose.
+        points: World points, shape (n, 2).
+        margin: Distance inside the ROI's edges a point must be, metres.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    half = roi.cols * roi.pitch / 2 - margin
+    depth = roi.rows * roi.pitch / 2 - margin
+    cx, cy = roi.center
+    c, s = math.cos(pose.heading), math.sin(pose.heading)
+    dx, dy = pts[:, 0] - pose.x, pts[:, 1] - pose.y
+    bx, by = c * dx + s * dy, -s * dx + c * dy
+    return (np.abs(bx - cx) <= depth) & (np.abs(by - cy) <= half)
 
 
 def infogain_values(
