@@ -1,7 +1,10 @@
-"""The v1 benchmark: every task's test split against every policy, with confidence intervals.
+"""The benchmark: every task's test split against every policy, with confidence intervals.
 
-`sonar-env benchmark [--tasks cluster,multi,room] [--policies ...] [--episodes N] [--seed S]
---json P [--out DIR] [--ray ADDR]`
+`sonar-env benchmark [--env v1|v2] [--tasks cluster,multi,room] [--policies ...]
+[--episodes N] [--seed S] --json P [--out DIR] [--ray ADDR]`
+
+``--env`` picks the version (v2, the default, or v1; v0 has ``sonar-env evaluate --env
+v0``): the same env class with that version's task table; the JSON names it (``env``).
 
 Every policy plays the same episodes (one list of reset seeds per task, drawn from ``S`` by
 :func:`agents.seeding.episode_seeds`), so the comparison is paired. Writes JSON
@@ -61,21 +64,42 @@ def benchmark(
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
     ray_address: str | None = None,
+    version: str = "v1",
 ) -> dict[str, Any]:
-    """Run the benchmark; the JSON-ready results (``results[task][policy]``)."""
-    import sonar_env
-    from agents.policies_v1 import POLICY_NAMES
+    """Run the benchmark; the JSON-ready results (``results[task][policy]``).
 
+    Args:
+        tasks: Task names of ``version``'s table.
+        policies: Policy names or ``.zip`` paths (``expert``: the privileged ceiling).
+        episodes: Test episodes per task and policy.
+        seed: Scene seed.
+        env_kwargs: More keywords of the env.
+        ray_address: A Ray cluster to run on, or None.
+        version: "v1" or "v2".
+
+    Raises:
+        ValueError: On an unknown version, task or policy, or fewer than one episode.
+    """
+    from agents.policies_v1 import POLICY_NAMES
+    from sonar_env.envs import ENV_IDS
+    from sonar_env.tasks import TASK_TABLES
+
+    if version not in TASK_TABLES:
+        raise ValueError(
+            f"--env must be one of {', '.join(sorted(TASK_TABLES))} for the benchmark, got "
+            f"{version!r} (v0: sonar-env evaluate --env v0)"
+        )
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
-    unknown = [t for t in tasks if t not in sonar_env.TASKS]
+    table = TASK_TABLES[version]
+    unknown = [t for t in tasks if t not in table]
     if unknown:
-        raise ValueError(f"--tasks: unknown {unknown}; known: {', '.join(sorted(sonar_env.TASKS))}")
+        raise ValueError(f"--tasks: unknown {unknown}; known: {', '.join(sorted(table))}")
     known = (*POLICY_NAMES, "expert")
     bad = [p for p in policies if p not in known and not p.endswith(".zip")]
     if bad:
         raise ValueError(f"--policies: unknown {bad}; known: {', '.join(known)} or a .zip")
-    kwargs = env_kwargs or {}
+    kwargs = {**(env_kwargs or {}), "version": version}
     seeds = {t: episode_seeds(seed + i, episodes) for i, t in enumerate(TASK_NAMES) if t in tasks}
     for t in tasks:
         seeds.setdefault(t, episode_seeds(seed + 1000, episodes))
@@ -87,6 +111,7 @@ def benchmark(
         per[t][p].extend(eps)
     results = {t: {p: summarise_v1(per[t][p], seed) for p in policies} for t in tasks}
     return {
+        "env": ENV_IDS[version],
         "results": results,
         "tasks": tasks,
         "policies": policies,
@@ -195,8 +220,13 @@ def plot_exact_vs_moves(out: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -> None:
-    """One test episode of ``policy`` on ``task``: the map after each step (up to ``frames``)."""
+def plot_strip(
+    task: str, policy: str, seed: int, path: Path, frames: int = 6, env_id: str | None = None
+) -> None:
+    """One test episode of ``policy`` on ``task``: the map after each step (up to ``frames``).
+
+    ``env_id``: the registered env to play (default: v1's).
+    """
     import gymnasium as gym
     import matplotlib
 
@@ -209,7 +239,7 @@ def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -
     from sonar_env.robot import ActionV1
 
     pol = load_policy(policy, task=task)
-    env = gym.make(ENV_ID_V1, task=task, split="test")
+    env = gym.make(env_id or ENV_ID_V1, task=task, split="test")
     obs, info = env.reset(seed=seed)
     u: Any = env.unwrapped
     shots: list[tuple[str, Any]] = []
@@ -323,13 +353,19 @@ def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> l
             eps = out["per_episode"][task][best]
             seed = next((e["seed"] for e in eps if e["exact_map"]), eps[0]["seed"])
             path = directory / f"strip_{task}.png"
-            plot_strip(task, best, seed, path)
+            plot_strip(task, best, seed, path, env_id=out.get("env"))
             written.append(path)
     return written
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env benchmark`."""
+    parser.add_argument(
+        "--env",
+        choices=("v0", "v1", "v2"),
+        default="v2",
+        help="the env version: its task table and its expert (default: %(default)s)",
+    )
     parser.add_argument(
         "--tasks", default=",".join(TASK_NAMES), help="comma-separated tasks (default: %(default)s)"
     )
@@ -372,7 +408,9 @@ def run(args: argparse.Namespace) -> int:
     single_thread_blas()
     tasks = [t for t in args.tasks.split(",") if t]
     policies = [p for p in args.policies.split(",") if p]
-    out = benchmark(tasks, policies, args.episodes, args.seed, ray_address=args.ray)
+    out = benchmark(
+        tasks, policies, args.episodes, args.seed, ray_address=args.ray, version=args.env
+    )
     out["command"] = " ".join(["sonar-env", *sys.argv[1:]]) if sys.argv else None
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2))

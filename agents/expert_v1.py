@@ -256,3 +256,237 @@ def _cost(action: int) -> float:
     if a.name.startswith("TURN"):
         return 0.02
     return 0.10
+
+
+# ---------------------------------------------------------------------- v2: a planner
+#: Every move as a rigid motion in the bar's frame (dx, dy, dheading): ``target_v1`` of
+#: the origin, so a batch of poses composes with it at once.
+_RELATIVE = {a: target_v1(Pose(), a) for a in MOVES}
+
+
+class PlannerExpert:
+    """The privileged planner of SonarMapping-v2 (issue 22): a ceiling that is the sensor's.
+
+    It knows every pole and reads the simulator through the env's public methods
+    (``score``, ``in_view``, ``shadowed_from``, ``allowed_positions``). At every step, from
+    its *estimated* pose (``env.pose``, what the robot believes; it re-plans each step, so
+    odometry drift is corrected as far as the estimate is):
+
+    1. A pole is done when the map resolves it, when it has been seen unshadowed inside
+       the field of view from ``views_needed`` readings whose viewing directions differ by
+       at least :data:`NEW_DIRECTION`, or when ``patience`` steps passed without any pole
+       getting done while it was the nearest one left (it cannot be seen from the floor
+       the bar may stand on). STOP when every pole is done: the plan is complete.
+    2. A breadth-first search over the 12 moves, up to ``depth`` moves, for the nearest
+       viewpoint (fewest moves, then the shortest path) from which a pole not yet done is
+       seen unshadowed inside the field of view from a new direction; among the
+       viewpoints at that depth, the one that sees the most such poles. The first move of
+       that sequence is taken. Going to the nearest viewpoint first and re-planning is the
+       greedy nearest-neighbour order of the viewpoints, which keeps the tour short.
+    3. No viewpoint within ``depth`` moves: the move that leads (within ``depth``) to the
+       pose closest to facing a remaining pole at the middle pivot's range, counted in
+       moves (15 deg per turn, 10 cm per step).
+
+    Args:
+        margin: Distance inside the field of view's edges a pole's centre must be, metres.
+        depth: Moves searched ahead.
+        views_needed: Unshadowed readings from distinct directions after which an
+            unresolved pole is given up.
+        patience: Steps without progress after which the nearest remaining pole is dropped.
+    """
+
+    name = "expert"
+
+    def __init__(
+        self, margin: float = 0.02, depth: int = 3, views_needed: int = 6, patience: int = 10
+    ) -> None:
+        if depth < 1 or views_needed < 1 or patience < 1 or margin < 0:
+            raise ValueError("PlannerExpert: depth, views_needed, patience >= 1, margin >= 0")
+        self.margin = margin
+        self.depth = depth
+        self.views_needed = views_needed
+        self.patience = patience
+        self._episode: object = None
+        self._step = 0
+        self._views: list[list[float]] = []
+        self._dropped: set[int] = set()
+        self._last: Pose | None = None
+        self._progress_at = 0
+        self._done_count = 0
+
+    # ------------------------------------------------------------------ the policy
+    def act(self, env: Any) -> int:
+        """The next action for ``env`` (the unwrapped single env, mid-episode)."""
+        if env.layout is not self._episode or env.steps < self._step:
+            self._episode = env.layout
+            self._views = [[] for _ in env.scene.cylinders]
+            self._dropped = set()
+            self._last = None
+            self._progress_at = env.steps
+            self._done_count = 0
+        self._step = env.steps
+        centers = env.scene.centers
+        if self._last != env.true_pose:
+            # The reading just taken, from where the bar really stood: what it saw.
+            self._last = q = env.true_pose
+            for k in self.seen_from(env, q):
+                self._views[k].append(math.atan2(q.y - centers[k, 1], q.x - centers[k, 0]))
+        todo = self._todo(env)
+        if not len(todo):
+            return int(ActionV1.STOP)
+        if env.steps - self._progress_at >= self.patience:
+            p = env.pose
+            near = todo[int(np.argmin(np.hypot(centers[todo, 0] - p.x, centers[todo, 1] - p.y)))]
+            self._dropped.add(int(near))
+            self._progress_at = env.steps
+            todo = todo[todo != near]
+            if not len(todo):
+                return int(ActionV1.STOP)
+        return self._plan(env, todo, centers)
+
+    def seen_from(self, env: Any, q: Pose) -> list[int]:
+        """The poles seen unshadowed inside the field of view from the true pose ``q``."""
+        inside = env.in_view(q, self.margin)
+        if not inside.any():
+            return []
+        return [int(k) for k in np.flatnonzero(inside & ~env.shadowed_from(q))]
+
+    def _todo(self, env: Any) -> NDArray[np.int64]:
+        resolved = env.score().resolved
+        done = np.array(
+            [
+                bool(resolved[k]) or k in self._dropped or self._distinct(k) >= self.views_needed
+                for k in range(len(self._views))
+            ],
+            dtype=bool,
+        )
+        if int(done.sum()) > self._done_count:
+            self._done_count, self._progress_at = int(done.sum()), env.steps
+        return np.flatnonzero(~done)
+
+    def _distinct(self, k: int) -> int:
+        kept: list[float] = []
+        for u in self._views[k]:
+            if all(abs(math.remainder(u - v, math.tau)) >= NEW_DIRECTION for v in kept):
+                kept.append(u)
+        return len(kept)
+
+    def _novel(self, k: int, bearing: float) -> bool:
+        return all(
+            abs(math.remainder(bearing - u, math.tau)) >= NEW_DIRECTION for u in self._views[k]
+        )
+
+    def _plan(self, env: Any, todo: NDArray[np.int64], centers: NDArray[np.float64]) -> int:
+        p = env.pose
+        xs, ys, hs = np.array([p.x]), np.array([p.y]), np.array([p.heading])
+        first = np.array([-1])
+        cost = np.zeros(1)
+        explored: list[tuple[NDArray[Any], ...]] = []
+        seen_keys: set[tuple[int, int, int]] = {_key(p.x, p.y, p.heading)}
+        roi = env.roi
+        for _ in range(self.depth):
+            nx, ny, nh, nf, nc = [], [], [], [], []
+            for a, t in _RELATIVE.items():
+                c, s = np.cos(hs), np.sin(hs)
+                nx.append(xs + c * t.x - s * t.y)
+                ny.append(ys + s * t.x + c * t.y)
+                nh.append(np.remainder(hs + t.heading + np.pi, 2 * np.pi) - np.pi)
+                nf.append(np.where(first < 0, a, first))
+                nc.append(cost + _cost(a))
+            xs, ys, hs = np.concatenate(nx), np.concatenate(ny), np.concatenate(nh)
+            first, cost = np.concatenate(nf), np.concatenate(nc)
+            ok = env.allowed_positions(xs, ys)
+            keys = np.stack(
+                [
+                    np.round(xs / 0.02),
+                    np.round(ys / 0.02),
+                    np.round(hs / math.radians(5.0)),
+                ],
+                axis=1,
+            ).astype(np.int64)
+            # Keep the cheapest path to each new pose.
+            order = np.lexsort((cost,))
+            keep = []
+            for i in order.tolist():
+                if not ok[i]:
+                    continue
+                kk = (int(keys[i, 0]), int(keys[i, 1]), int(keys[i, 2]))
+                if kk in seen_keys:
+                    continue
+                seen_keys.add(kk)
+                keep.append(i)
+            if not keep:
+                break
+            idx = np.array(keep)
+            xs, ys, hs, first, cost = xs[idx], ys[idx], hs[idx], first[idx], cost[idx]
+            explored.append((xs, ys, hs, first, cost))
+            hits = self._fov_hits(roi, xs, ys, hs, centers[todo])
+            count = hits.sum(axis=1)
+            cand = np.flatnonzero(count > 0)
+            if not len(cand):
+                continue
+            # The most poles in view first, then the cheapest; the labeller decides.
+            cand = cand[np.lexsort((cost[cand], -count[cand]))][:40]
+            best: tuple[int, float] | None = None
+            best_action = -1
+            for i in cand.tolist():
+                if best is not None and count[i] < best[0]:
+                    break
+                q = Pose(float(xs[i]), float(ys[i]), float(hs[i]))
+                shadowed = env.shadowed_from(q)
+                n = 0
+                for j in np.flatnonzero(hits[i]).tolist():
+                    k = int(todo[j])
+                    bearing = math.atan2(q.y - centers[k, 1], q.x - centers[k, 0])
+                    if not shadowed[k] and self._novel(k, bearing):
+                        n += 1
+                key = (n, -float(cost[i]))
+                if n and (best is None or key > best):
+                    best, best_action = key, int(first[i])
+            if best_action >= 0:
+                return best_action
+        return self._approach(explored, todo, centers)
+
+    def _fov_hits(
+        self,
+        roi: Any,
+        xs: NDArray[np.float64],
+        ys: NDArray[np.float64],
+        hs: NDArray[np.float64],
+        points: NDArray[np.float64],
+    ) -> NDArray[np.bool_]:
+        half = roi.cols * roi.pitch / 2 - self.margin
+        depth = roi.rows * roi.pitch / 2 - self.margin
+        cx, cy = roi.center
+        c, s = np.cos(hs)[:, None], np.sin(hs)[:, None]
+        dx, dy = points[None, :, 0] - xs[:, None], points[None, :, 1] - ys[:, None]
+        bx, by = c * dx + s * dy, -s * dx + c * dy
+        return (np.abs(bx - cx) <= depth) & (np.abs(by - cy) <= half)
+
+    @staticmethod
+    def _approach(
+        explored: list[tuple[NDArray[Any], ...]],
+        todo: NDArray[np.int64],
+        centers: NDArray[np.float64],
+    ) -> int:
+        """The first move towards the pose nearest (in moves) to facing a remaining pole."""
+        best, best_action = math.inf, int(ActionV1.STOP)
+        for d, (xs, ys, hs, first, cost) in enumerate(explored, start=1):
+            dx = centers[None, todo, 0] - xs[:, None]
+            dy = centers[None, todo, 1] - ys[:, None]
+            off = np.abs(np.remainder(np.arctan2(dy, dx) - hs[:, None] + np.pi, 2 * np.pi) - np.pi)
+            togo = off / math.radians(15.0) + np.abs(np.hypot(dx, dy) - V1_PIVOTS[1]) / 0.10
+            total = togo.min(axis=1) + d + 0.01 * cost
+            i = int(np.argmin(total))
+            if total[i] < best:
+                best, best_action = float(total[i]), int(first[i])
+        return best_action
+
+
+def _key(x: float, y: float, heading: float) -> tuple[int, int, int]:
+    return (round(x / 0.02), round(y / 0.02), round(heading / math.radians(5.0)))
+
+
+def make_expert(version: str = "v1") -> PrivilegedExpertV1 | PlannerExpert:
+    """The ``expert`` policy of env ``version``: v1's published one, or v2's planner."""
+    return PrivilegedExpertV1() if version == "v1" else PlannerExpert()

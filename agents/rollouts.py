@@ -96,20 +96,27 @@ def run_episodes_v1(
 ) -> list[EpisodeV1]:
     """Play ``policy`` on ``task``'s ``split`` for one episode per reset seed.
 
-    ``reset_options`` go to every ``reset`` (a replay's recorded start pose).
+    ``reset_options`` go to every ``reset`` (a replay's recorded start pose). A
+    ``"version"`` in ``env_kwargs`` ("v1", the default, or "v2") picks the registered env
+    (``sonar_env.envs.ENV_IDS``) and its task table.
     """
     import gymnasium as gym
 
     from agents.policies_v1 import load_policy
     from sonar_env.backends.simulated import SimulatedBackend
-    from sonar_env.envs import ENV_ID_V1, register_envs
+    from sonar_env.envs import ENV_IDS, register_envs
 
     register_envs()
-    env = gym.make(ENV_ID_V1, task=task, split=split, **(env_kwargs or {}))
+    kwargs = dict(env_kwargs or {})
+    version = str(kwargs.pop("version", "v1"))
+    if version not in ("v1", "v2"):
+        raise ValueError(f"the v1 rollouts play v1 or v2, got version {version!r}")
+    env = gym.make(ENV_IDS[version], task=task, split=split, **kwargs)
     expert = None
     if policy == "expert":
-        # The privileged ceiling: it plans from the simulator's ground truth.
-        from agents.expert_v1 import PrivilegedExpertV1
+        # The privileged ceiling: it plans from the simulator's ground truth (v1: the
+        # published v1 expert; v2: the planner).
+        from agents.expert_v1 import make_expert
 
         if not isinstance(getattr(env.unwrapped, "backend", None), SimulatedBackend):
             env.close()
@@ -117,7 +124,7 @@ def run_episodes_v1(
                 "--policy expert reads the simulator's ground truth: it runs on the simulator "
                 "only (use --backend sim)"
             )
-        expert = PrivilegedExpertV1()
+        expert = make_expert(version)
     else:
         pol = load_policy(policy, task=task)
         if hasattr(pol, "policy"):  # an SB3 model: one small forward pass per step
