@@ -259,6 +259,10 @@ def _cost(action: int) -> float:
 
 
 # ---------------------------------------------------------------------- v2: a planner
+#: A false positive within this distance of one looked at before is the same ghost, metres.
+GHOST_SAME = 0.05
+#: Readings from distinct directions after which a ghost that stays is given up.
+GHOST_VIEWS = 3
 #: Every move as a rigid motion in the bar's frame (dx, dy, dheading): ``target_v1`` of
 #: the origin, so a batch of poses composes with it at once.
 _RELATIVE = {a: target_v1(Pose(), a) for a in MOVES}
@@ -313,6 +317,8 @@ class PlannerExpert:
         self._last: Pose | None = None
         self._progress_at = 0
         self._done_count = 0
+        self._ghosts: list[list[Any]] = []
+        self._ghost_count = 0
 
     # ------------------------------------------------------------------ the policy
     def act(self, env: Any) -> int:
@@ -320,29 +326,39 @@ class PlannerExpert:
         if env.layout is not self._episode or env.steps < self._step:
             self._episode = env.layout
             self._views = [[] for _ in env.scene.cylinders]
+            self._ghosts = []
             self._dropped = set()
             self._last = None
             self._progress_at = env.steps
             self._done_count = 0
         self._step = env.steps
         centers = env.scene.centers
+        ghosts = self._ghost_targets(env)
         if self._last != env.true_pose:
             # The reading just taken, from where the bar really stood: what it saw.
             self._last = q = env.true_pose
             for k in self.seen_from(env, q):
                 self._views[k].append(math.atan2(q.y - centers[k, 1], q.x - centers[k, 0]))
+            if len(ghosts):
+                for j in np.flatnonzero(_in_fov(env.roi, q, ghosts, self.margin)):
+                    g = self._ghost(ghosts[j])
+                    g[2].append(math.atan2(q.y - g[1], q.x - g[0]))
         todo = self._todo(env)
-        if not len(todo):
+        live = [j for j in range(len(ghosts)) if self._ghost_left(ghosts[j])]
+        points = np.concatenate([centers[todo], ghosts[live]]) if live else centers[todo]
+        if not len(points):
             return int(ActionV1.STOP)
         if env.steps - self._progress_at >= self.patience:
+            # No target done for a while: give up the nearest (unreachable from this floor).
             p = env.pose
-            near = todo[int(np.argmin(np.hypot(centers[todo, 0] - p.x, centers[todo, 1] - p.y)))]
-            self._dropped.add(int(near))
+            near = int(np.argmin(np.hypot(points[:, 0] - p.x, points[:, 1] - p.y)))
+            if near < len(todo):
+                self._dropped.add(int(todo[near]))
+            else:
+                self._ghost(ghosts[live[near - len(todo)]])[3] = True
             self._progress_at = env.steps
-            todo = todo[todo != near]
-            if not len(todo):
-                return int(ActionV1.STOP)
-        return self._plan(env, todo, centers)
+            return self.act(env) if len(points) > 1 else int(ActionV1.STOP)
+        return self._plan(env, todo, centers, ghosts[live])
 
     def seen_from(self, env: Any, q: Pose) -> list[int]:
         """The poles seen unshadowed inside the field of view from the true pose ``q``."""
@@ -351,11 +367,35 @@ class PlannerExpert:
             return []
         return [int(k) for k in np.flatnonzero(inside & ~env.shadowed_from(q))]
 
+    def _ghost_targets(self, env: Any) -> NDArray[np.float64]:
+        """The map's false positives: looked at again, a ghost is usually observed free."""
+        fps = np.asarray(env.score().false_positive_blobs, dtype=float).reshape(-1, 2)
+        if len(fps) != self._ghost_count:
+            if len(fps) < self._ghost_count:
+                self._progress_at = env.steps  # a ghost cleared: progress
+            self._ghost_count = len(fps)
+        return fps
+
+    def _ghost(self, xy: NDArray[np.float64]) -> list[Any]:
+        """The record [x, y, viewing directions, given up] of the ghost at ``xy``."""
+        for g in self._ghosts:
+            if math.hypot(g[0] - xy[0], g[1] - xy[1]) <= GHOST_SAME:
+                return g
+        g = [float(xy[0]), float(xy[1]), [], False]
+        self._ghosts.append(g)
+        return g
+
+    def _ghost_left(self, xy: NDArray[np.float64]) -> bool:
+        g = self._ghost(xy)
+        return not g[3] and _distinct(g[2]) < GHOST_VIEWS
+
     def _todo(self, env: Any) -> NDArray[np.int64]:
         resolved = env.score().resolved
         done = np.array(
             [
-                bool(resolved[k]) or k in self._dropped or self._distinct(k) >= self.views_needed
+                bool(resolved[k])
+                or k in self._dropped
+                or _distinct(self._views[k]) >= self.views_needed
                 for k in range(len(self._views))
             ],
             dtype=bool,
@@ -364,19 +404,15 @@ class PlannerExpert:
             self._done_count, self._progress_at = int(done.sum()), env.steps
         return np.flatnonzero(~done)
 
-    def _distinct(self, k: int) -> int:
-        kept: list[float] = []
-        for u in self._views[k]:
-            if all(abs(math.remainder(u - v, math.tau)) >= NEW_DIRECTION for v in kept):
-                kept.append(u)
-        return len(kept)
-
-    def _novel(self, k: int, bearing: float) -> bool:
-        return all(
-            abs(math.remainder(bearing - u, math.tau)) >= NEW_DIRECTION for u in self._views[k]
-        )
-
-    def _plan(self, env: Any, todo: NDArray[np.int64], centers: NDArray[np.float64]) -> int:
+    def _plan(
+        self,
+        env: Any,
+        todo: NDArray[np.int64],
+        centers: NDArray[np.float64],
+        ghosts: NDArray[np.float64],
+    ) -> int:
+        points = np.concatenate([centers[todo], ghosts]) if len(ghosts) else centers[todo]
+        n_poles = len(todo)
         p = env.pose
         xs, ys, hs = np.array([p.x]), np.array([p.y]), np.array([p.heading])
         first = np.array([-1])
@@ -397,17 +433,12 @@ class PlannerExpert:
             first, cost = np.concatenate(nf), np.concatenate(nc)
             ok = env.allowed_positions(xs, ys)
             keys = np.stack(
-                [
-                    np.round(xs / 0.02),
-                    np.round(ys / 0.02),
-                    np.round(hs / math.radians(5.0)),
-                ],
+                [np.round(xs / 0.02), np.round(ys / 0.02), np.round(hs / math.radians(5.0))],
                 axis=1,
             ).astype(np.int64)
             # Keep the cheapest path to each new pose.
-            order = np.lexsort((cost,))
             keep = []
-            for i in order.tolist():
+            for i in np.argsort(cost, kind="stable").tolist():
                 if not ok[i]:
                     continue
                 kk = (int(keys[i, 0]), int(keys[i, 1]), int(keys[i, 2]))
@@ -420,12 +451,12 @@ class PlannerExpert:
             idx = np.array(keep)
             xs, ys, hs, first, cost = xs[idx], ys[idx], hs[idx], first[idx], cost[idx]
             explored.append((xs, ys, hs, first, cost))
-            hits = self._fov_hits(roi, xs, ys, hs, centers[todo])
+            hits = self._fov_hits(roi, xs, ys, hs, points)
             count = hits.sum(axis=1)
             cand = np.flatnonzero(count > 0)
             if not len(cand):
                 continue
-            # The most poles in view first, then the cheapest; the labeller decides.
+            # The most targets in view first, then the cheapest; the labeller decides.
             cand = cand[np.lexsort((cost[cand], -count[cand]))][:40]
             best: tuple[int, float] | None = None
             best_action = -1
@@ -433,19 +464,22 @@ class PlannerExpert:
                 if best is not None and count[i] < best[0]:
                     break
                 q = Pose(float(xs[i]), float(ys[i]), float(hs[i]))
-                shadowed = env.shadowed_from(q)
+                shadowed = env.shadowed_from(q) if hits[i, :n_poles].any() else None
                 n = 0
                 for j in np.flatnonzero(hits[i]).tolist():
-                    k = int(todo[j])
-                    bearing = math.atan2(q.y - centers[k, 1], q.x - centers[k, 0])
-                    if not shadowed[k] and self._novel(k, bearing):
-                        n += 1
+                    px, py = points[j]
+                    bearing = math.atan2(q.y - py, q.x - px)
+                    if j < n_poles:
+                        k = int(todo[j])
+                        n += bool(not shadowed[k] and _novel(self._views[k], bearing))  # type: ignore[index]
+                    else:
+                        n += bool(_novel(self._ghost(points[j])[2], bearing))
                 key = (n, -float(cost[i]))
                 if n and (best is None or key > best):
                     best, best_action = key, int(first[i])
             if best_action >= 0:
                 return best_action
-        return self._approach(explored, todo, centers)
+        return self._approach(explored, points)
 
     def _fov_hits(
         self,
@@ -464,16 +498,12 @@ class PlannerExpert:
         return (np.abs(bx - cx) <= depth) & (np.abs(by - cy) <= half)
 
     @staticmethod
-    def _approach(
-        explored: list[tuple[NDArray[Any], ...]],
-        todo: NDArray[np.int64],
-        centers: NDArray[np.float64],
-    ) -> int:
-        """The first move towards the pose nearest (in moves) to facing a remaining pole."""
+    def _approach(explored: list[tuple[NDArray[Any], ...]], points: NDArray[np.float64]) -> int:
+        """The first move towards the pose nearest (in moves) to facing a remaining target."""
         best, best_action = math.inf, int(ActionV1.STOP)
         for d, (xs, ys, hs, first, cost) in enumerate(explored, start=1):
-            dx = centers[None, todo, 0] - xs[:, None]
-            dy = centers[None, todo, 1] - ys[:, None]
+            dx = points[None, :, 0] - xs[:, None]
+            dy = points[None, :, 1] - ys[:, None]
             off = np.abs(np.remainder(np.arctan2(dy, dx) - hs[:, None] + np.pi, 2 * np.pi) - np.pi)
             togo = off / math.radians(15.0) + np.abs(np.hypot(dx, dy) - V1_PIVOTS[1]) / 0.10
             total = togo.min(axis=1) + d + 0.01 * cost
@@ -481,6 +511,25 @@ class PlannerExpert:
             if total[i] < best:
                 best, best_action = float(total[i]), int(first[i])
         return best_action
+
+
+def _distinct(bearings: list[float]) -> int:
+    """How many of ``bearings`` differ pairwise by at least :data:`NEW_DIRECTION`, greedily."""
+    kept: list[float] = []
+    for u in bearings:
+        if all(abs(math.remainder(u - v, math.tau)) >= NEW_DIRECTION for v in kept):
+            kept.append(u)
+    return len(kept)
+
+
+def _novel(used: list[float], bearing: float) -> bool:
+    return all(abs(math.remainder(bearing - u, math.tau)) >= NEW_DIRECTION for u in used)
+
+
+def _in_fov(roi: Any, q: Pose, points: NDArray[np.float64], margin: float) -> NDArray[np.bool_]:
+    from sonar_env.envs.active_mapping import in_field_of_view
+
+    return in_field_of_view(roi, q, points, margin)
 
 
 def _key(x: float, y: float, heading: float) -> tuple[int, int, int]:

@@ -12,7 +12,7 @@ it, and the tests check it against linear_sum_assignment.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,11 +34,13 @@ class MatchScore:
         resolved: Per pole, whether a blob is matched to it.
         false_positives: Blobs matched to no pole and lying on no wall.
         blobs: Blob positions in the world, shape (k, 2).
+        false_positive_blobs: The false positives' positions, shape (false_positives, 2).
     """
 
     resolved: NDArray[np.bool_]
     false_positives: int
     blobs: NDArray[np.float64]
+    false_positive_blobs: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def exact(self) -> bool:
@@ -96,10 +98,12 @@ def match(
         resolved[cols[ok]] = True
         matched[rows[ok]] = True
     w = np.zeros((0, 4)) if walls is None else np.asarray(walls, dtype=float).reshape(-1, 4)
-    fp = sum(
-        1 for i in np.flatnonzero(~matched) if _wall_distance(b[i, 0], b[i, 1], w) > WALL_TOLERANCE
-    )
-    return MatchScore(resolved, int(fp), b)
+    fp = [
+        int(i)
+        for i in np.flatnonzero(~matched)
+        if _wall_distance(b[i, 0], b[i, 1], w) > WALL_TOLERANCE
+    ]
+    return MatchScore(resolved, len(fp), b, b[fp])
 
 
 def score(

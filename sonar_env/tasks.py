@@ -379,13 +379,19 @@ def _task_v2(
 #: Every cluster and the clutter lie where the step budget can reach them, and the test
 #: split's odometry noise is at most 0.5 cm / 1 deg per move (``V2_TEST_RANDOMIZATION``).
 TASKS_V2: dict[str, dict[str, TaskConfig]] = {
-    # v1's cluster layouts; only the test split's odometry noise is v2's.
+    # v1's cluster, its bearing widened from +-30 to +-60 deg: at +-30 a fixed plan of
+    # orbits found on other episodes made 0.37 exact maps (over the 0.35 gate).
     "cluster": _task_v2(
         "cluster",
         WorldGrid(2.0, 2.0, 0.025),
         20,
-        LayoutConfig("cluster"),
-        LayoutConfig("cluster", poles_per_cluster=(3, 5), pole_radius=(0.010, 0.016)),
+        LayoutConfig("cluster", cluster_bearing_deg=60.0),
+        LayoutConfig(
+            "cluster",
+            poles_per_cluster=(3, 5),
+            pole_radius=(0.010, 0.016),
+            cluster_bearing_deg=60.0,
+        ),
     ),
     # Two clusters and a clutter pole, all in the sector 0.45-0.75 m and +-60 deg of the
     # start: v1's multi put them anywhere in 2.5 m, which 40 moves cannot survey.
