@@ -374,6 +374,8 @@ def _task_v2(
     }
 
 
+#: ``expert_moves``: the planner's mean moves on the test split at its own noise (40
+#: episodes, seed 123, ``sonar-env task-check``), which ``max_steps`` must exceed 1.5x.
 #: The task families of SonarMapping-v2 (issue 22): every task a benchmark the privileged
 #: planner passes and a fixed plan fails (the gates of ``sonar-env task-check``, docs/env.md).
 #: Every cluster and the clutter lie where the step budget can reach them, and the test
@@ -392,6 +394,7 @@ TASKS_V2: dict[str, dict[str, TaskConfig]] = {
             pole_radius=(0.010, 0.016),
             cluster_bearing_deg=60.0,
         ),
+        expert_moves=5.6,
     ),
     # Two clusters and a clutter pole, all in the sector 0.45-0.75 m and +-60 deg of the
     # start: v1's multi put them anywhere in 2.5 m, which 40 moves cannot survey.
@@ -421,6 +424,7 @@ TASKS_V2: dict[str, dict[str, TaskConfig]] = {
             pole_radius=(0.010, 0.016),
             clutter_radius=(0.010, 0.016),
         ),
+        expert_moves=9.6,
     ),
     # A small walled room (1.2-1.5 m) with 3-5 poles and one box: v1's rooms of up to 3 m
     # held more than 60 moves can survey.
@@ -432,6 +436,7 @@ TASKS_V2: dict[str, dict[str, TaskConfig]] = {
         LayoutConfig(
             "room", room_size=(1.2, 1.5), boxes=(1, 1), poles=(3, 5), pole_radius=(0.010, 0.016)
         ),
+        expert_moves=10.2,
     ),
 }
 

@@ -1,4 +1,7 @@
-"""SonarMapping-v1: find the obstacles, look behind them, and say when the map is complete."""
+"""SonarMapping-v1 and -v2: find the obstacles, look behind them, say when the map is complete.
+
+One class for both versions (``version`` picks the task table, ``sonar_env.tasks``).
+"""
 
 from __future__ import annotations
 
@@ -207,7 +210,14 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
     ```python
     gymnasium.make("sonar_env/SonarMapping-v1", task="cluster", split="train",
                    reward="shadow", randomize=None, pose_noise=None, max_steps=None)
+    gymnasium.make("sonar_env/SonarMapping-v2", task="multi", split="test", odometry="none")
     ```
+
+    * ``version``: the task table, ``"v1"`` (``sonar_env.TASKS``) or ``"v2"``
+      (``sonar_env.TASKS_V2``); each registration sets its own.
+    * ``odometry``: ``"default"`` (the split's own noise), ``"none"`` (exact odometry) or
+      ``"hard"`` (1 cm / 2 deg per move, v1's largest, as a stress setting on any task);
+      a named setting of ``pose_noise``, which it excludes.
 
     * ``task``: ``"cluster"``, ``"multi"`` or ``"room"``; or a ``TaskConfig`` as ``config``.
     * ``split``: ``"train"`` or ``"test"`` (what published numbers use).
@@ -232,6 +242,22 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
 
     ## Version History
 
+    * v2 (issue 22; the same class, ``version="v2"``: ``sonar_env.tasks.TASKS_V2``): every
+      task a benchmark that measures. On v1's test splits the privileged expert made 0.000
+      exact maps on ``multi`` and 0.050 on ``room`` (40 episodes, seed 5000): their arenas
+      cannot be surveyed in the step budget with this field of view, and 1 cm / 2 deg of
+      odometry noise per move is several times what wheel odometry does. v2: ``cluster``
+      is v1's with the bearing widened from +-30 to +-60 deg (at +-30 a fixed plan found on
+      other episodes made 0.37 exact maps); ``multi`` is 2 clusters of 2-3 poles and 0-1
+      clutter pole, all within 0.45-0.75 m and +-60 deg of the start
+      (``LayoutConfig.sector_clusters="all"``, ``clutter_range``), 40 steps; ``room`` is a
+      1.2-1.5 m room with 3-5 poles and one box, 60 steps; the test split's odometry noise
+      is at most 0.5 cm / 1 deg per move (``V2_TEST_RANDOMIZATION``), and
+      ``odometry="hard"`` gives v1's 1 cm / 2 deg on any task. The ceiling is a planner
+      (``agents.expert_v1.PlannerExpert``). Gates (``sonar-env task-check``, test split,
+      60 episodes, seed 9001; table in docs/env.md): the planner makes >= 0.90 exact maps
+      without odometry noise and >= 0.75 at the split's noise, the best of >= 100 fixed
+      plans <= 0.35, and ``max_steps`` >= 1.5x the planner's moves, on every task.
     * v1: supersedes v0. Task families with train/test splits (``sonar_env.TASKS``); random
       start poses and obstacles at random range and bearing (v0 put its cluster at the orbit
       pivot, so "orbit right three times, STOP" solved it); orbits about three pivots; a
