@@ -32,13 +32,14 @@ def test_checkers_pass_without_warnings(kwargs):
     from gymnasium.utils.env_checker import check_env as gym_check
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
-    # make() of v0 carries one notice, Gymnasium's own: v1 supersedes it. The checkers add none.
+    # make() of v0 carries one notice, Gymnasium's own: a later version (v2, the latest)
+    # supersedes it. The checkers add none.
     with warnings.catch_warnings(record=True) as made:
         warnings.simplefilter("always")
         envs = gym.make(ENV_ID, **kwargs), gym.make(ENV_ID, **kwargs)
     assert {str(w.message) for w in made} <= {
         f"\x1b[33mWARN: The environment {ENV_ID} is out of date. You should consider upgrading "
-        "to version `v1`.\x1b[0m"
+        "to version `v2`.\x1b[0m"
     }
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -43,10 +43,18 @@ FREE_KEYS = {"moves", "path_length", "blocked", "pose", "blobs"}
 
 @pytest.mark.parametrize(("task", "split"), SPLITS)
 def test_checkers_pass_without_warnings(task: str, split: str) -> None:
+    # make() of v1 carries one notice, Gymnasium's own: v2 supersedes it. The checkers add none.
+    with warnings.catch_warnings(record=True) as made:
+        warnings.simplefilter("always")
+        envs = gym.make(ENV_ID, task=task, split=split), gym.make(ENV_ID, task=task, split=split)
+    assert {str(w.message) for w in made} <= {
+        f"\x1b[33mWARN: The environment {ENV_ID} is out of date. You should consider upgrading "
+        "to version `v2`.\x1b[0m"
+    }
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        gym_check_env(gym.make(ENV_ID, task=task, split=split).unwrapped)
-        sb3_check_env(gym.make(ENV_ID, task=task, split=split))
+        gym_check_env(envs[0].unwrapped)
+        sb3_check_env(envs[1])
     assert not [str(w.message) for w in caught]
 
 
