@@ -382,7 +382,8 @@ def _task_v2(
 #: split's odometry noise is at most 0.5 cm / 1 deg per move (``V2_TEST_RANDOMIZATION``).
 TASKS_V2: dict[str, dict[str, TaskConfig]] = {
     # v1's cluster, its bearing widened from +-30 to +-60 deg: at +-30 a fixed plan of
-    # orbits found on other episodes made 0.37 exact maps (over the 0.35 gate).
+    # orbits found on other episodes made 0.37 exact maps on 30 test episodes (seed 123),
+    # over the 0.35 gate.
     "cluster": _task_v2(
         "cluster",
         WorldGrid(2.0, 2.0, 0.025),

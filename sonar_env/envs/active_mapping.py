@@ -248,7 +248,7 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
       cannot be surveyed in the step budget with this field of view, and 1 cm / 2 deg of
       odometry noise per move is several times what wheel odometry does. v2: ``cluster``
       is v1's with the bearing widened from +-30 to +-60 deg (at +-30 a fixed plan found on
-      other episodes made 0.37 exact maps); ``multi`` is 2 clusters of 2-3 poles and 0-1
+      other episodes made 0.37 exact maps on 30 test episodes); ``multi`` is 2 clusters of 2-3 poles and 0-1
       clutter pole, all within 0.45-0.75 m and +-60 deg of the start
       (``LayoutConfig.sector_clusters="all"``, ``clutter_range``), 40 steps; ``room`` is a
       1.2-1.5 m room with 3-5 poles and one box, 60 steps; the test split's odometry noise
@@ -257,7 +257,10 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
       (``agents.expert_v1.PlannerExpert``). Gates (``sonar-env task-check``, test split,
       60 episodes, seed 9001; table in docs/env.md): the planner makes >= 0.90 exact maps
       without odometry noise and >= 0.75 at the split's noise, the best of >= 100 fixed
-      plans <= 0.35, and ``max_steps`` >= 1.5x the planner's moves, on every task.
+      plans <= 0.35, and ``max_steps`` >= 1.5x the planner's moves, on every task. At 300
+      test episodes (seed 4242), the planner's exact maps without / at the split's noise:
+      cluster 0.970 / 0.960, multi 0.987 / 0.867, room 0.900 / 0.823; its moves 5.7, 11.0
+      and 10.1 (of 20, 40, 60 steps); the best fixed plan 0.283, 0.167 and 0.160.
     * v1: supersedes v0. Task families with train/test splits (``sonar_env.TASKS``); random
       start poses and obstacles at random range and bearing (v0 put its cluster at the orbit
       pivot, so "orbit right three times, STOP" solved it); orbits about three pivots; a
