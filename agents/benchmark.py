@@ -1,7 +1,10 @@
-"""The v1 benchmark: every task's test split against every policy, with confidence intervals.
+"""The benchmark: every task's test split against every policy, with confidence intervals.
 
-`sonar-env benchmark [--tasks cluster,multi,room] [--policies ...] [--episodes N] [--seed S]
---json P [--out DIR] [--ray ADDR]`
+`sonar-env benchmark [--env v1|v2] [--tasks cluster,multi,room] [--policies ...]
+[--episodes N] [--seed S] --json P [--out DIR] [--ray ADDR]`
+
+``--env`` picks the version (v2, the default, or v1; v0 has ``sonar-env evaluate --env
+v0``): the same env class with that version's task table; the JSON names it (``env``).
 
 Every policy plays the same episodes (one list of reset seeds per task, drawn from ``S`` by
 :func:`agents.seeding.episode_seeds`), so the comparison is paired. Writes JSON
@@ -74,16 +77,33 @@ def benchmark(
 ) -> dict[str, Any]:
     """Run the benchmark on SonarMapping ``version``; the JSON-ready ``results[task][policy]``.
 
-    ``trusted`` allows stable-baselines3 ``.zip`` policies (``--trust-policy``).
-    """
-    import sonar_env
-    from agents.policies import POLICY_NAMES
+    Args:
+        tasks: Task names of ``version``'s table.
+        policies: Policy names or ``.zip`` paths (``expert``: the privileged ceiling).
+        episodes: Test episodes per task and policy.
+        seed: Scene seed.
+        env_kwargs: More keywords of the env.
+        ray_address: A Ray cluster to run on, or None.
+        version: "v1" or "v2".
+        trusted: Allow stable-baselines3 ``.zip`` policies (``--trust-policy``).
 
+    Raises:
+        ValueError: On an unknown version, task or policy, or fewer than one episode.
+    """
+    from agents.policies import POLICY_NAMES
+    from sonar_env.tasks import TASK_TABLES
+
+    if version not in TASK_TABLES:
+        raise ValueError(
+            f"--env must be one of {', '.join(sorted(TASK_TABLES))} for the benchmark, got "
+            f"{version!r} (v0: sonar-env evaluate --env v0)"
+        )
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
-    unknown = [t for t in tasks if t not in sonar_env.TASKS]
+    table = TASK_TABLES[version]
+    unknown = [t for t in tasks if t not in table]
     if unknown:
-        raise ValueError(f"--tasks: unknown {unknown}; known: {', '.join(sorted(sonar_env.TASKS))}")
+        raise ValueError(f"--tasks: unknown {unknown}; known: {', '.join(sorted(table))}")
     known = (*POLICY_NAMES, "expert")
     files = (".zip", ".policy.json", ".safetensors")
     bad = [p for p in policies if p not in known and not p.endswith(files)]
@@ -220,11 +240,18 @@ def plot_exact_vs_moves(out: dict[str, Any], path: Path) -> None:
 
 
 def plot_strip(
-    task: str, policy: str, seed: int, path: Path, frames: int = 6, trusted: bool = False
+    task: str,
+    policy: str,
+    seed: int,
+    path: Path,
+    frames: int = 6,
+    trusted: bool = False,
+    env_id: str | None = None,
 ) -> None:
     """One test episode of ``policy`` on ``task``: the map after each step (up to ``frames``).
 
-    ``trusted`` allows a stable-baselines3 ``.zip`` policy (``--trust-policy``).
+    ``trusted`` allows a stable-baselines3 ``.zip`` policy (``--trust-policy``); ``env_id``:
+    the registered env to play (default: v1's).
     """
     import gymnasium as gym
     import matplotlib
@@ -238,7 +265,7 @@ def plot_strip(
     from sonar_env.robot import Command
 
     pol = load_policy(policy, task=task, trusted=trusted)
-    env = gym.make(ENV_ID_V1, task=task, split="test")
+    env = gym.make(env_id or ENV_ID_V1, task=task, split="test")
     obs, info = env.reset(seed=seed)
     u: Any = env.unwrapped
     shots: list[tuple[str, Any]] = []
@@ -357,7 +384,7 @@ def write_report(
             eps = out["per_episode"][task][best]
             seed = next((e["seed"] for e in eps if e["exact_map"]), eps[0]["seed"])
             path = directory / f"strip_{task}.png"
-            plot_strip(task, best, seed, path, trusted=trusted)
+            plot_strip(task, best, seed, path, trusted=trusted, env_id=out.get("env"))
             written.append(path)
     return written
 
@@ -370,7 +397,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--env",
         choices=sorted(VERSIONS),
         default=NEWEST,
-        help="which SonarMapping version (default: %(default)s)",
+        help="the SonarMapping version: its task table and its expert (default: %(default)s)",
     )
     parser.add_argument(
         "--tasks", default=",".join(TASK_NAMES), help="comma-separated tasks (default: %(default)s)"

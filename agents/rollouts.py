@@ -116,8 +116,9 @@ def run_episodes(
     env = gym.make(env_id(version), task=task, split=split, **(env_kwargs or {}))
     expert = None
     if policy == "expert":
-        # The privileged ceiling: it plans from the simulator's ground truth.
-        from agents.expert import PrivilegedExpert
+        # The privileged ceiling: it plans from the simulator's ground truth (v1: the
+        # published v1 expert; v2 and later: the planner).
+        from agents.expert import make_expert
 
         if not isinstance(getattr(env.unwrapped, "backend", None), SimulatedBackend):
             env.close()
@@ -125,7 +126,7 @@ def run_episodes(
                 "--policy expert reads the simulator's ground truth: it runs on the simulator "
                 "only (use --backend sim)"
             )
-        expert = PrivilegedExpert()
+        expert = make_expert(version)
     else:
         pol = load_policy(policy, task=task, trusted=trusted)
         if hasattr(pol, "policy") or hasattr(pol, "features_extractor"):

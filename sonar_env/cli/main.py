@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("sonar_env.cli.evaluate", "evaluate a policy on held-out scenes"),
     "compare": ("sonar_env.cli.compare", "evaluate several policies; table and plots"),
     "benchmark": ("agents.benchmark", "the benchmark: every task's test split, every policy, CIs"),
+    "task-check": ("agents.task_check", "a task's gate: the privileged planner vs open-loop plans"),
     "calibrate": ("sonar_env.cli.calibrate", "measure H on the board, resumable (HDF5)"),
     "record": ("sonar_env.cli.record", "record every acquisition of a session to HDF5"),
     "fidelity": ("sonar_env.sensing.fidelity", "fit the simulator's rig and air to a recording"),

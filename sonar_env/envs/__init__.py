@@ -18,12 +18,16 @@ ENV_ID_V0 = ENV_ID
 MAX_EPISODE_STEPS = 20
 #: SonarMapping-v1 (supersedes v0): task families with train and test splits.
 ENV_ID_V1 = "sonar_env/SonarMapping-v1"
+#: SonarMapping-v2: the same env class with v2's task table (``sonar_env.tasks.TASKS_V2``).
+ENV_ID_V2 = "sonar_env/SonarMapping-v2"
 #: SonarMapping-v1 with the bar on a differential-drive robot in MuJoCo (the .[mujoco] extra).
 ENV_ID_MUJOCO = "sonar_env/SonarMappingMujoco-v1"
 
 #: The versions of the current env class: name -> the keyword arguments of its registration.
 VERSIONS: dict[str, dict[str, Any]] = {
     "v1": {},
+    # v2: v1's class and batched form with v2's task table (sonar_env.tasks.TASKS_V2).
+    "v2": {"version": "v2"},
 }
 #: Every SonarMapping version by name, as ``--env`` takes it.
 ENV_IDS: dict[str, str] = {"v0": ENV_ID_V0, **{v: f"sonar_env/SonarMapping-{v}" for v in VERSIONS}}
@@ -91,6 +95,7 @@ __all__ = [
     "ENV_ID_MUJOCO",
     "ENV_ID_V0",
     "ENV_ID_V1",
+    "ENV_ID_V2",
     "MAX_EPISODE_STEPS",
     "NEWEST",
     "VERSIONS",

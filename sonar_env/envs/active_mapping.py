@@ -1,4 +1,7 @@
-"""SonarMapping-v1: find the obstacles, look behind them, and say when the map is complete."""
+"""SonarMapping-v1 and -v2: find the obstacles, look behind them, say when the map is complete.
+
+One class for both versions (``version`` picks the task table, ``sonar_env.tasks``).
+"""
 
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 from numpy.typing import NDArray
 
-from recon import SensingMatrix
+from recon import RoiGrid, SensingMatrix
 from sonar_env._jit import jit
 from sonar_env.acoustics import EchoSimulator, Medium, Rig, occlusion_simulator
 from sonar_env.backends.base import AcquisitionBackend
@@ -28,7 +31,7 @@ from sonar_env.robot import Command, motion_cost, target_pose
 from sonar_env.scenarios import check_scene
 from sonar_env.scene import Scene
 from sonar_env.sensing.model import default_sensing_matrix, simulated_background
-from sonar_env.tasks import DEG, V1_ROI, TaskConfig, get_task
+from sonar_env.tasks import DEG, ODOMETRY_HARD, TASK_TABLES, V1_ROI, TaskConfig, get_task
 from sonar_env.tasks.layouts import Layout, LayoutGenerator, Rect, rect_distance
 
 RewardName = Literal["shadow", "infogain"]
@@ -208,7 +211,14 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
     ```python
     gymnasium.make("sonar_env/SonarMapping-v1", task="cluster", split="train",
                    reward="shadow", randomize=None, pose_noise=None, max_steps=None)
+    gymnasium.make("sonar_env/SonarMapping-v2", task="multi", split="test", odometry="none")
     ```
+
+    * ``version``: the task table, ``"v1"`` (``sonar_env.TASKS``) or ``"v2"``
+      (``sonar_env.TASKS_V2``); each registration sets its own.
+    * ``odometry``: ``"default"`` (the split's own noise), ``"none"`` (exact odometry) or
+      ``"hard"`` (1 cm / 2 deg per move, v1's largest, as a stress setting on any task);
+      a named setting of ``pose_noise``, which it excludes.
 
     * ``task``: ``"cluster"``, ``"multi"`` or ``"room"``; or a ``TaskConfig`` as ``config``.
     * ``split``: ``"train"`` or ``"test"`` (what published numbers use).
@@ -233,6 +243,25 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
 
     ## Version History
 
+    * v2 (issue 22; the same class, ``version="v2"``: ``sonar_env.tasks.TASKS_V2``): every
+      task a benchmark that measures. On v1's test splits the privileged expert made 0.000
+      exact maps on ``multi`` and 0.050 on ``room`` (40 episodes, seed 5000): their arenas
+      cannot be surveyed in the step budget with this field of view, and 1 cm / 2 deg of
+      odometry noise per move is several times what wheel odometry does. v2: ``cluster``
+      is v1's with the bearing widened from +-30 to +-60 deg (at +-30 a fixed plan found on
+      other episodes made 0.37 exact maps on 30 test episodes); ``multi`` is 2 clusters of 2-3 poles and 0-1
+      clutter pole, all within 0.45-0.75 m and +-60 deg of the start
+      (``LayoutConfig.sector_clusters="all"``, ``clutter_range``), 40 steps; ``room`` is a
+      1.2-1.5 m room with 3-5 poles and one box, 60 steps; the test split's odometry noise
+      is at most 0.5 cm / 1 deg per move (``V2_TEST_RANDOMIZATION``), and
+      ``odometry="hard"`` gives v1's 1 cm / 2 deg on any task. The ceiling is a planner
+      (``agents.expert.PlannerExpert``). Gates (``sonar-env task-check``, test split,
+      60 episodes, seed 9001; table in docs/env.md): the planner makes >= 0.90 exact maps
+      without odometry noise and >= 0.75 at the split's noise, the best of >= 100 fixed
+      plans <= 0.35, and ``max_steps`` >= 1.5x the planner's moves, on every task. At 300
+      test episodes (seed 4242), the planner's exact maps without / at the split's noise:
+      cluster 0.970 / 0.960, multi 0.987 / 0.867, room 0.900 / 0.823; its moves 5.7, 11.0
+      and 10.1 (of 20, 40, 60 steps); the best fixed plan 0.283, 0.167 and 0.160.
     * v1: supersedes v0. Task families with train/test splits (``sonar_env.TASKS``); random
       start poses and obstacles at random range and bearing (v0 put its cluster at the orbit
       pivot, so "orbit right three times, STOP" solved it); orbits about three pivots; a
@@ -255,6 +284,8 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         *,
         task: str = "cluster",
         split: str = "train",
+        version: str = "v1",
+        odometry: str = "default",
         config: TaskConfig | None = None,
         reward: RewardName = "shadow",
         randomize: bool | None = None,
@@ -276,7 +307,10 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             )
         if reward not in ("shadow", "infogain"):
             raise ValueError(f"reward must be 'shadow' or 'infogain', got {reward!r}")
-        self.config = config if config is not None else get_task(task, split)
+        if version not in TASK_TABLES:
+            raise ValueError(f"version must be one of {sorted(TASK_TABLES)}, got {version!r}")
+        self.version = version
+        self.config = config if config is not None else get_task(task, split, version)
         if max_steps is not None and (int(max_steps) != max_steps or max_steps < 1):
             raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
         self.max_steps = int(max_steps) if max_steps is not None else self.config.max_steps
@@ -286,6 +320,18 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
                 raise ValueError(
                     f"pose_noise must be (metres, degrees), both >= 0, got {pose_noise!r}"
                 )
+        if odometry not in ("default", "none", "hard"):
+            raise ValueError(f"odometry must be 'default', 'none' or 'hard', got {odometry!r}")
+        if odometry != "default" and pose_noise is not None:
+            raise ValueError(
+                f"give odometry={odometry!r} or pose_noise, not both: odometry names a setting "
+                "of pose_noise"
+            )
+        self.odometry = odometry
+        if odometry == "none":
+            pose_noise = (0.0, 0.0)
+        elif odometry == "hard":
+            pose_noise = ODOMETRY_HARD
         self.pose_noise = (
             None if pose_noise is None else (float(pose_noise[0]), float(pose_noise[1]))
         )
@@ -458,11 +504,6 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         """Carry out ``action``'s motion (no acquisition): the step's first template method."""
         self._move(action)
 
-    @staticmethod
-    def allowed(pose: Pose, scene: Scene, bounds: Rect, boxes: tuple[Rect, ...]) -> bool:
-        """Whether the bar may stand at ``pose``: on the floor, clear of poles, walls, boxes."""
-        return _allowed(pose, scene, bounds, boxes)
-
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -528,6 +569,39 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             self._renderer.close()
             self._renderer = None
         self.backend.close()
+
+    # ------------------------------------------------------------------ planners' queries
+    def allowed(self, pose: Pose) -> bool:
+        """Whether the bar may stand at ``pose`` in this episode's world (floor, poles, boxes)."""
+        return self._allowed(pose, self.scene, self.bounds, self.boxes)
+
+    def allowed_positions(
+        self, x: NDArray[np.float64], y: NDArray[np.float64]
+    ) -> NDArray[np.bool_]:
+        """:meth:`allowed` of many positions at once (the heading never matters), arrays."""
+        x0, y0, x1, y1 = self.bounds
+        m = MIN_WALL_DISTANCE
+        ok = (x >= x0 + m) & (x <= x1 - m) & (y >= y0 + m) & (y <= y1 - m)
+        for bx0, by0, bx1, by1 in self.boxes:
+            dx = np.maximum(np.maximum(bx0 - x, 0.0), x - bx1)
+            dy = np.maximum(np.maximum(by0 - y, 0.0), y - by1)
+            ok &= np.hypot(dx, dy) >= m
+        for o in self.scene.cylinders:
+            ok &= np.hypot(o.x - x, o.y - y) >= MIN_POLE_DISTANCE
+        return ok
+
+    def shadowed_from(self, pose: Pose) -> NDArray[np.bool_]:
+        """Per pole of the scene, whether the occlusion labeller calls it shadowed from ``pose``."""
+        return np.asarray(self._labeller.shadowed(self.scene, pose), dtype=bool)
+
+    def in_view(self, pose: Pose, margin: float = 0.0) -> NDArray[np.bool_]:
+        """Per pole of the scene, whether its centre lies in the field of view from ``pose``.
+
+        Args:
+            pose: The bar's pose.
+            margin: Distance inside the field of view's edges the centre must be, metres.
+        """
+        return in_field_of_view(self.roi, pose, self.scene.centers, margin)
 
     # ------------------------------------------------------------------ template methods
     def begin_episode(self, options: dict[str, Any]) -> None:
@@ -690,7 +764,17 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
             self.true_pose, self.pose = reached, target
             self._moves += 1
 
-    _allowed = allowed
+    @staticmethod
+    def _allowed(pose: Pose, scene: Scene, bounds: Rect, boxes: tuple[Rect, ...]) -> bool:
+        x0, y0, x1, y1 = bounds
+        m = MIN_WALL_DISTANCE
+        if not (x0 + m <= pose.x <= x1 - m and y0 + m <= pose.y <= y1 - m):
+            return False
+        if any(rect_distance(b, pose.x, pose.y) < m for b in boxes):
+            return False
+        return all(
+            math.hypot(o.x - pose.x, o.y - pose.y) >= MIN_POLE_DISTANCE for o in scene.cylinders
+        )
 
     def _acquire_and_fuse(self) -> None:
         reading = self.sensor.read(self.true_pose, self.np_random, believed=self.pose)
@@ -822,6 +906,27 @@ class ActiveMappingEnv(gym.Env[dict[str, NDArray[Any]], int]):
         return info
 
 
+def in_field_of_view(
+    roi: RoiGrid, pose: Pose, points: NDArray[np.float64], margin: float = 0.0
+) -> NDArray[np.bool_]:
+    """Per world point (n, 2), whether it lies in the ROI ``roi`` of a bar at ``pose``.
+
+    Args:
+        roi: The sensor's field of view (a :class:`recon.RoiGrid`, in the bar frame).
+        pose: The bar's pose.
+        points: World points, shape (n, 2).
+        margin: Distance inside the ROI's edges a point must be, metres.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    half = roi.cols * roi.pitch / 2 - margin
+    depth = roi.rows * roi.pitch / 2 - margin
+    cx, cy = roi.center
+    c, s = math.cos(pose.heading), math.sin(pose.heading)
+    dx, dy = pts[:, 0] - pose.x, pts[:, 1] - pose.y
+    bx, by = c * dx + s * dy, -s * dx + c * dy
+    return (np.abs(bx - cx) <= depth) & (np.abs(by - cy) <= half)
+
+
 def infogain_values(
     log_odds: NDArray[np.float64],
     views: NDArray[np.int32],
@@ -925,15 +1030,5 @@ def egocentric_batch(
 
 # The names of v1's first release, before versions became data (one version more).
 __getattr__ = deprecated_aliases(
-    __name__, {"RewardConfigV1": "RewardConfig", "RewardNameV1": "RewardName"}
+    __name__, {"RewardConfig": "RewardConfig", "RewardName": "RewardName"}
 )
-
-
-def _allowed(pose: Pose, scene: Scene, bounds: Rect, boxes: tuple[Rect, ...]) -> bool:
-    x0, y0, x1, y1 = bounds
-    m = MIN_WALL_DISTANCE
-    if not (x0 + m <= pose.x <= x1 - m and y0 + m <= pose.y <= y1 - m):
-        return False
-    if any(rect_distance(b, pose.x, pose.y) < m for b in boxes):
-        return False
-    return all(math.hypot(o.x - pose.x, o.y - pose.y) >= MIN_POLE_DISTANCE for o in scene.cylinders)
