@@ -11,6 +11,7 @@ each model.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -50,8 +51,9 @@ def load_policy(name_or_path: str | Path, task: str | None = None, seed: int = 0
     """A policy with SB3's ``predict``, by name or by the path of a saved SB3 model.
 
     Args:
-        name_or_path: static, random, heuristic, nbv, openloop, ppo, ppo_infogain, or a
-            ``.zip`` saved by stable-baselines3.
+        name_or_path: static, random, heuristic, nbv, openloop, ppo, ppo_infogain, a
+            ``.zip`` saved by stable-baselines3, or a user's ``module:function``
+            (:func:`load_plugin`).
         task: The v1 task (cluster, multi, room): picks the shipped model and the open-loop
             plan. ``"ppo"`` without a task is v0's shipped PPO.
         seed: Seed of the random baseline.
@@ -63,6 +65,8 @@ def load_policy(name_or_path: str | Path, task: str | None = None, seed: int = 0
         ValueError: If the name is unknown or its file is missing, with what to do instead.
     """
     name = str(name_or_path)
+    if is_plugin(name):
+        return load_plugin(name, task)
     if name in BASELINES_V1:
         return BASELINES_V1[name](seed=seed)
     if name == "openloop":
@@ -82,8 +86,56 @@ def load_policy(name_or_path: str | Path, task: str | None = None, seed: int = 0
         if path.suffix != ".zip" or not path.exists():
             raise ValueError(
                 f"policy {name!r} is neither one of {', '.join(POLICY_NAMES)} "
-                "nor an existing stable-baselines3 .zip"
+                "nor an existing stable-baselines3 .zip nor module:function"
             )
     from agents.sb3.models import load_model
 
     return load_model(path)
+
+
+#: ``package.module:function``: dotted identifiers, one colon, an identifier.
+_PLUGIN = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*")
+
+
+def is_plugin(name: str) -> bool:
+    """Whether ``name`` names a user's policy factory, ``module:function``."""
+    return _PLUGIN.fullmatch(name) is not None
+
+
+def load_plugin(spec: str, task: str | None) -> Any:
+    """A user's policy: import ``module``, call ``function(task)``, check it has ``predict``.
+
+    The module is found on ``sys.path`` (``PYTHONPATH``), as ``python -m`` finds one; it is
+    the user's own code, named on their command line.
+
+    Args:
+        spec: ``module:function``, e.g. ``my_pkg.my_module:make_policy``.
+        task: The task the policy plays, passed to ``function``.
+
+    Returns:
+        What ``function`` returned: anything with SB3's
+        ``predict(obs, state, episode_start, deterministic) -> (action, state)``.
+
+    Raises:
+        ValueError: If the module cannot be imported, has no such function, or the object
+            returned has no callable ``predict``.
+    """
+    import importlib
+
+    module_name, func_name = spec.split(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        raise ValueError(
+            f"policy {spec!r}: cannot import {module_name!r} ({exc}); put its folder on PYTHONPATH"
+        ) from None
+    factory = getattr(module, func_name, None)
+    if not callable(factory):
+        raise ValueError(f"policy {spec!r}: {module_name} has no function {func_name!r}")
+    policy = factory(task)
+    if not callable(getattr(policy, "predict", None)):
+        raise ValueError(
+            f"policy {spec!r}: {func_name}({task!r}) returned {type(policy).__name__}, which "
+            "has no predict(obs, state, episode_start, deterministic)"
+        )
+    return policy
