@@ -25,11 +25,13 @@ import numpy as np
 
 from agents.rollouts import (
     Episode,
+    odometry_kwargs,
     run_episodes,
     summarise,
 )
 from agents.seeding import episode_seeds
 from sonar_env.blas import single_thread_blas
+from sonar_env.progress import progress_bar
 
 TASK_NAMES = ("cluster", "multi", "room")
 DEFAULT_POLICIES = ("static", "random", "heuristic", "nbv", "openloop", "ppo")
@@ -46,10 +48,22 @@ def run_jobs(
     env_kwargs: dict[str, Any],
     ray_address: str | None,
     version: str = "v1",
+    progress: bool = False,
 ) -> list[list[Episode]]:
-    """Run (task, policy, seeds) jobs here, or as Ray tasks on the cluster at ``ray_address``."""
+    """Run (task, policy, seeds) jobs here, or as Ray tasks on the cluster at ``ray_address``.
+
+    ``progress``: here, a bar of episodes on stderr when it is a terminal.
+    """
     if ray_address is None:
-        return [run_episodes(p, t, s, env_kwargs=env_kwargs, version=version) for t, p, s in jobs]
+        bar = progress_bar(
+            total=sum(len(s) for _, _, s in jobs), desc="benchmark", enabled=progress
+        )
+        done = []
+        for t, p, s in jobs:
+            done.append(run_episodes(p, t, s, env_kwargs=env_kwargs, version=version))
+            bar.update(len(s))
+        bar.close()
+        return done
     from agents.distributed import ray_map
 
     return ray_map(jobs, env_kwargs, ray_address, version=version)
@@ -63,10 +77,16 @@ def benchmark(
     env_kwargs: dict[str, Any] | None = None,
     ray_address: str | None = None,
     version: str = "v1",
+    progress: bool = False,
 ) -> dict[str, Any]:
-    """Run the benchmark on SonarMapping ``version``; the JSON-ready ``results[task][policy]``."""
+    """Run the benchmark on SonarMapping ``version``; the JSON-ready ``results[task][policy]``.
+
+    A policy is a name :func:`agents.policies.load_policy` knows, ``expert``, a ``.zip`` or
+    a user's ``module:function`` (its row is keyed by that text); ``progress`` draws a bar on
+    stderr when it is a terminal.
+    """
     import sonar_env
-    from agents.policies import POLICY_NAMES
+    from agents.policies import POLICY_NAMES, is_plugin
 
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
@@ -74,16 +94,18 @@ def benchmark(
     if unknown:
         raise ValueError(f"--tasks: unknown {unknown}; known: {', '.join(sorted(sonar_env.TASKS))}")
     known = (*POLICY_NAMES, "expert")
-    bad = [p for p in policies if p not in known and not p.endswith(".zip")]
+    bad = [p for p in policies if p not in known and not p.endswith(".zip") and not is_plugin(p)]
     if bad:
-        raise ValueError(f"--policies: unknown {bad}; known: {', '.join(known)} or a .zip")
+        raise ValueError(
+            f"--policies: unknown {bad}; known: {', '.join(known)}, a .zip or module:function"
+        )
     kwargs = env_kwargs or {}
     seeds = {t: episode_seeds(seed + i, episodes) for i, t in enumerate(TASK_NAMES) if t in tasks}
     for t in tasks:
         seeds.setdefault(t, episode_seeds(seed + 1000, episodes))
     jobs = [(t, p, c) for t in tasks for p in policies for c in _chunks(seeds[t], CHUNK)]
     started = time.time()
-    done = run_jobs(jobs, kwargs, ray_address, version=version)
+    done = run_jobs(jobs, kwargs, ray_address, version=version, progress=progress)
     per: dict[str, dict[str, list[Episode]]] = {t: {p: [] for p in policies} for t in tasks}
     for (t, p, _), eps in zip(jobs, done, strict=True):
         per[t][p].extend(eps)
@@ -335,6 +357,7 @@ def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> l
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env benchmark`."""
+    from agents.evaluate import add_odometry_argument
     from sonar_env.envs import NEWEST, VERSIONS
 
     parser.add_argument(
@@ -349,8 +372,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policies",
         default=",".join(DEFAULT_POLICIES),
-        help="comma-separated policies or .zip paths; `expert` adds the privileged ceiling "
-        "(default: %(default)s)",
+        help="comma-separated policies, .zip paths or module:function (a function of the "
+        "task that returns an object with SB3's predict); `expert` adds the privileged "
+        "ceiling (default: %(default)s)",
     )
     parser.add_argument(
         "--episodes",
@@ -378,6 +402,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-strips", action="store_true", help="skip the episode strips (default: drawn)"
     )
+    add_odometry_argument(parser)
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (default: a bar when stderr is a terminal)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -386,8 +416,16 @@ def run(args: argparse.Namespace) -> int:
     tasks = [t for t in args.tasks.split(",") if t]
     policies = [p for p in args.policies.split(",") if p]
     out = benchmark(
-        tasks, policies, args.episodes, args.seed, ray_address=args.ray, version=args.env
+        tasks,
+        policies,
+        args.episodes,
+        args.seed,
+        odometry_kwargs(args.odometry, args.env),
+        ray_address=args.ray,
+        version=args.env,
+        progress=not args.no_progress,
     )
+    out["odometry"] = args.odometry
     out["command"] = " ".join(["sonar-env", *sys.argv[1:]]) if sys.argv else None
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2))

@@ -11,7 +11,9 @@ from dataclasses import asdict
 from typing import Any
 
 from agents.rollouts import (
+    ODOMETRY,
     backend_kwargs,
+    odometry_kwargs,
     parse_pose_noise,
     report,
     run_episodes,
@@ -42,6 +44,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="METRES,DEGREES",
         help="v1: odometry noise per move, e.g. 0.01,2 (default: the split's randomisation)",
     )
+    add_odometry_argument(parser)
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (default: a bar when stderr is a terminal)",
+    )
+
+
+def add_odometry_argument(parser: argparse.ArgumentParser) -> None:
+    """``--odometry default|none|hard`` (evaluate and benchmark, as task-check)."""
+    parser.add_argument(
+        "--odometry",
+        choices=ODOMETRY,
+        default="default",
+        help="odometry: the split's own, none (exact) or hard; on v1 none and hard are a "
+        "pose noise of 0,0 and 0.01,2 (default: %(default)s)",
+    )
 
 
 def evaluate(
@@ -53,8 +72,12 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
     reset_options: dict[str, Any] | None = None,
     version: str = "v1",
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on ``task``/``split`` of SonarMapping ``version``; a JSON summary.
+
+    ``policy`` is anything :func:`agents.policies.load_policy` takes, ``module:function``
+    included; ``progress`` draws a bar on stderr when it is a terminal.
 
     Raises:
         ValueError: On a bad episode count, task or policy.
@@ -67,7 +90,7 @@ def evaluate(
         raise ValueError(f"--task must be one of {sorted(sonar_env.TASKS)}, got {task!r}")
     kwargs = env_kwargs or {}
     eps = run_episodes(
-        policy, task, episode_seeds(seed, episodes), split, kwargs, reset_options, version
+        policy, task, episode_seeds(seed, episodes), split, kwargs, reset_options, version, progress
     )
     return {
         "policy": policy,
@@ -97,6 +120,10 @@ def run(args: argparse.Namespace) -> int:
     noise = parse_pose_noise(args.pose_noise)
     if noise is not None:
         kwargs["pose_noise"] = noise
+    odometry = odometry_kwargs(args.odometry, args.env)
+    if noise is not None and odometry:
+        raise ValueError("give --pose-noise or --odometry, not both")
+    kwargs.update(odometry)
     backend, reset_options = backend_kwargs(args.backend)
     kwargs.update(backend)
     out = evaluate(
@@ -108,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
         kwargs,
         reset_options,
         args.env,
+        not args.no_progress,
     )
     report(out, args.json)
     return 0

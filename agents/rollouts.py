@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from sonar_env.deprecation import deprecated_aliases
+from sonar_env.progress import progress_bar
 
 
 @dataclass
@@ -52,6 +53,52 @@ class Episode:
             reward,
             actions,
         )
+
+    @property
+    def truncated(self) -> bool:
+        """Whether the step limit ended the episode: its last action is not STOP.
+
+        SonarMapping terminates on STOP only, so any other end is the limit. A property, not
+        a field: ``per_episode`` keeps the keys that the seeded references compare.
+        """
+        return bool(self.actions) and self.actions[-1] != 0  # 0: Command.STOP
+
+
+#: ``--odometry``'s modes. v2's env takes ``odometry=`` itself; for an env without that
+#: keyword (v1) they stand in as fixed odometry noise per move (metres, degrees):
+#: ``none`` exact, ``hard`` the 1 cm / 2 deg of the pose-noise target.
+ODOMETRY = ("default", "none", "hard")
+V1_ODOMETRY_POSE_NOISE = {"none": (0.0, 0.0), "hard": (0.01, 2.0)}
+
+
+def odometry_kwargs(mode: str, version: str) -> dict[str, Any]:
+    """The env keywords of ``--odometry mode`` for SonarMapping ``version``.
+
+    ``default`` adds nothing (the split's own odometry, v1's episodes unchanged). An env
+    whose constructor takes ``odometry`` gets it as is; one that does not (v1) gets
+    :data:`V1_ODOMETRY_POSE_NOISE`'s ``pose_noise`` instead.
+
+    Raises:
+        ValueError: On an unknown mode.
+    """
+    if mode not in ODOMETRY:
+        raise ValueError(f"--odometry must be one of {', '.join(ODOMETRY)}, got {mode!r}")
+    if mode == "default":
+        return {}
+    import inspect
+
+    import gymnasium as gym
+
+    from sonar_env.envs import env_id, register_envs
+
+    register_envs()
+    entry = gym.spec(env_id(version)).entry_point
+    creator: Any = (
+        gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
+    )
+    if creator is not None and "odometry" in inspect.signature(creator).parameters:
+        return {"odometry": mode}
+    return {"pose_noise": V1_ODOMETRY_POSE_NOISE[mode]}
 
 
 def backend_kwargs(spec: str) -> tuple[dict[str, Any], dict[str, Any] | None]:
@@ -96,11 +143,13 @@ def run_episodes(
     env_kwargs: dict[str, Any] | None = None,
     reset_options: dict[str, Any] | None = None,
     version: str = "v1",
+    progress: bool = False,
 ) -> list[Episode]:
     """Play ``policy`` on ``task``'s ``split`` for one episode per reset seed.
 
     ``reset_options`` go to every ``reset`` (a replay's recorded start pose); ``version``
-    is the SonarMapping version (v1 or later).
+    is the SonarMapping version (v1 or later); ``progress`` draws a bar of episodes on
+    stderr when it is a terminal.
     """
     import gymnasium as gym
 
@@ -132,7 +181,7 @@ def run_episodes(
             torch.set_num_threads(1)  # more threads only spin against the env on 2 cores
     out = []
     try:
-        for s in seeds:
+        for s in progress_bar(seeds, desc=f"{task}: {policy}", enabled=progress):
             obs, info = env.reset(seed=int(s), options=reset_options)
             start, total, actions = True, 0.0, []
             while True:
@@ -214,7 +263,8 @@ def summarise(episodes: list[Episode], seed: int = 0) -> dict[str, Any]:
 
     ``f1`` is pole-level, micro-averaged over episodes: TP matched poles, FN unmatched
     poles, FP unmatched blobs (one-to-one matching). Rates are over poles shadowed from
-    the start pose (``shadowed_resolved_rate``) and over episodes (``exact_map_rate``).
+    the start pose (``shadowed_resolved_rate``) and over episodes (``exact_map_rate``,
+    ``truncated_rate``: episodes the step limit ended instead of STOP).
     """
     n = len(episodes)
     tp = sum(e.poles_resolved for e in episodes)
@@ -239,12 +289,13 @@ def summarise(episodes: list[Episode], seed: int = 0) -> dict[str, Any]:
         "moves_mean": float(np.mean([e.moves for e in episodes])) if n else nan,
         "path_length_mean": float(np.mean([e.path_length for e in episodes])) if n else nan,
         "steps_mean": float(np.mean([e.steps for e in episodes])) if n else nan,
+        "truncated_rate": float(np.mean([e.truncated for e in episodes])) if n else nan,
         "reward_mean": float(np.mean([e.reward for e in episodes])) if n else nan,
         "shadowed_at_start": shadowed,
     }
 
 
-#: The summary keys `sonar-env evaluate` prints, v0 and v1 alike.
+#: The summary keys `sonar-env evaluate` prints, v0 and v1 alike (those it has).
 PRINTED = (
     "episodes",
     "shadowed_resolved_rate",
@@ -252,16 +303,32 @@ PRINTED = (
     "f1",
     "fp_per_episode",
     "moves_mean",
+    "truncated_rate",
 )
+
+
+def summary_line(out: dict[str, Any]) -> str:
+    """An evaluation's summary on one line, each rate with its 95% interval beside it.
+
+    ``exact_map_rate=0.450 [0.250, 0.650]``: the interval is the summary's ``<name>_ci``
+    (``exact_map_ci`` of ``exact_map_rate``), where it has one.
+    """
+    parts = []
+    for k in PRINTED:
+        if k not in out:
+            continue
+        v = out[k]
+        text = f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
+        ci = out.get(k.removesuffix("_rate") + "_ci")
+        if k.endswith("_rate") and isinstance(ci, (list, tuple)) and len(ci) == 2:
+            text += f" [{ci[0]:.3f}, {ci[1]:.3f}]"
+        parts.append(text)
+    return "  ".join(parts)
 
 
 def report(out: dict[str, Any], json_path: Path | None) -> None:
     """Print an evaluation's summary on one line and write its JSON, if asked."""
-    print(
-        "  ".join(
-            f"{k}={out[k]:.3f}" if isinstance(out[k], float) else f"{k}={out[k]}" for k in PRINTED
-        )
-    )
+    print(summary_line(out))
     if json_path:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(out, indent=2))

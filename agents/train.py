@@ -7,6 +7,10 @@ policy learns the teacher's actions and the value head its discounted returns on
 ``DIR/model.zip``, ``DIR/run.json`` (config, seeds, wall time, steps, time to target) and
 ``DIR/curve.json`` (the training episodes' exact-map and shadowed-resolved rates against
 timesteps, the learning curve).
+
+The demonstrations scale with the budget (:func:`bc_transitions`): ``--timesteps 2048``
+on a config of 60,000 PPO steps and 12,000 transitions clones on 410, so a tiny budget is a
+tiny run (a newcomer's first try ran 7.5 minutes of cloning, issue 23).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import numpy as np
 
 from sonar_env.deprecation import deprecated_aliases
 from sonar_env.envs import ENV_ID_V1
+from sonar_env.progress import progress_bar
 
 #: The checked-in default config of `train --env v1`.
 DEFAULT_CONFIG_V1 = Path(__file__).parent / "configs" / "ppo_v1.toml"
@@ -44,10 +49,49 @@ def load_config(path: Path | None) -> dict[str, Any]:
         raise ValueError(f"--config {path} is not valid TOML: {exc}") from None
 
 
+def bc_transitions(cfg: dict[str, Any], timesteps: int, override: int | None = None) -> int:
+    """How many teacher transitions to clone on for a run of ``timesteps`` PPO steps.
+
+    The config's ``bc.transitions`` is for its own ``timesteps``; a smaller budget gets the
+    same share of demonstrations (rounded up, never more than the config's), so
+    ``--timesteps 0`` clones on none.
+
+    Args:
+        cfg: The training config (its ``timesteps`` and ``[bc]`` table).
+        timesteps: This run's PPO steps.
+        override: ``--bc-transitions``: this many, whatever the budget.
+
+    Returns:
+        The transitions to collect (0: no behaviour cloning).
+
+    Raises:
+        ValueError: If ``override`` is negative.
+    """
+    if override is not None:
+        if override < 0:
+            raise ValueError(f"--bc-transitions must be >= 0, got {override}")
+        return int(override)
+    full = int(cfg.get("bc", {}).get("transitions", 20_000))
+    planned = int(cfg.get("timesteps", 100_000))
+    if planned <= 0 or timesteps >= planned:
+        return full
+    return min(full, -(-full * timesteps // planned))
+
+
 def collect_demonstrations(
-    teacher: Any, venv: Any, transitions: int, gamma: float
+    teacher: Any, venv: Any, transitions: int, gamma: float, progress: bool = False
 ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, dict[str, float]]:
     """Roll ``teacher`` out on ``venv`` (an SB3 VecEnv) for ``transitions`` steps.
+
+    Steps go on past ``transitions`` until at least one episode has ended, so that a small
+    budget still yields demonstrations.
+
+    Args:
+        teacher: A policy with SB3's ``predict``.
+        venv: The SB3 VecEnv to roll it out on.
+        transitions: Env steps to run (all sub-envs together).
+        gamma: The discount of the returns.
+        progress: Show a bar on stderr (on a terminal only).
 
     Returns:
         Observations, the teacher's actions, each step's discounted return to the end of
@@ -63,7 +107,8 @@ def collect_demonstrations(
     kept_ret: list[float] = []
     exact: list[float] = []
     steps = 0
-    while steps < transitions:
+    bar = progress_bar(total=transitions, desc="demonstrations", enabled=progress)
+    while steps < transitions or not kept_act:
         actions, _ = teacher.predict(obs, episode_start=start)
         nxt, rewards, dones, infos = venv.step(actions)
         for i in range(n):
@@ -83,8 +128,10 @@ def collect_demonstrations(
                 per_env[i] = []
                 exact.append(float(bool(infos[i].get("exact_map"))))
         steps += n
+        bar.update(n)
         start = dones
         obs = nxt
+    bar.close()
     stacked = {k: np.stack([o[k] for o in kept_obs]) for k in kept_obs[0]}
     stats = {"teacher_episodes": len(exact), "teacher_exact_map_rate": float(np.mean(exact))}
     return stacked, np.asarray(kept_act), np.asarray(kept_ret, dtype=np.float32), stats
@@ -202,18 +249,38 @@ def train(
     workers: int | None = None,
     progress: bool = True,
     init: Path | None = None,
+    demonstrations: int | None = None,
 ) -> Path:
     """Train PPO on ``task``'s train split; save ``out/model.zip`` and its run record.
+
+    Args:
+        task: The task (``sonar_env.TASKS``).
+        out: The run directory.
+        reward: The env's reward (None: the config's).
+        timesteps: PPO steps (None: the config's); the demonstrations scale with it.
+        n_envs: Sub-envs of the batched env (None: the config's).
+        config: The TOML config (None: ``agents/configs/ppo_v1.toml``).
+        seed: The run's seed (None: the config's).
+        workers: Processes of the batched env (None: the config's).
+        progress: Progress bars on stderr, drawn only when it is a terminal.
+        init: A saved model to fine-tune instead of cloning a teacher.
+        demonstrations: Teacher transitions to clone on, whatever the budget (None:
+            :func:`bc_transitions`).
+
+    Returns:
+        The path of the saved model.
 
     Raises:
         ValueError: On an unknown task or a bad config value.
     """
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecMonitor
 
     import sonar_env
-    from agents.sb3.features import MapFeatures
+    from agents.sb3.callbacks import ProgressBarCallback
+    from agents.sb3.features import policy_kwargs
     from agents.sb3.vec_env import make_vec_env
 
     if task not in sonar_env.TASKS:
@@ -226,11 +293,14 @@ def train(
     seed = int(cfg.get("seed", 0) if seed is None else seed)
     if timesteps < 0 or n_envs < 1:
         raise ValueError("--timesteps must be >= 0 and --n-envs positive")
-    torch.set_num_threads(int(cfg.get("torch_threads", 1)))
+    threads = int(cfg.get("torch_threads", 1))
     torch.manual_seed(seed)
     out.mkdir(parents=True, exist_ok=True)
     env_kwargs = {"task": task, "split": "train", "reward": reward, **cfg.get("env", {})}
-    venv = VecMonitor(make_vec_env(ENV_ID_V1, n_envs, seed=seed, workers=workers, **env_kwargs))
+    train_env: Any = make_vec_env(
+        ENV_ID_V1, n_envs, seed=seed, workers=workers, torch_threads=threads, **env_kwargs
+    )
+    venv = VecMonitor(train_env)
     pol = cfg.get("policy", {})
     model = PPO(
         "MultiInputPolicy",
@@ -239,11 +309,9 @@ def train(
         verbose=0,
         device="cpu",
         tensorboard_log=str(out / "tb"),
-        policy_kwargs={
-            "features_extractor_class": MapFeatures,
-            "features_extractor_kwargs": {"features_dim": int(pol.get("features_dim", 128))},
-            "net_arch": list(pol.get("net_arch", [128, 128])),
-        },
+        policy_kwargs=policy_kwargs(
+            int(pol.get("features_dim", 128)), list(pol.get("net_arch", [128, 128]))
+        ),
         **cfg.get("hyperparameters", {}),
     )
     if init is not None:
@@ -252,7 +320,8 @@ def train(
     started = time.time()
     record: dict[str, Any] = {"bc": None, "init": str(init) if init else None}
     bc = cfg.get("bc", {})
-    if bc.get("teacher") and init is None:
+    n_demos = bc_transitions(cfg, timesteps, demonstrations)
+    if bc.get("teacher") and init is None and (n_demos > 0 or bc.get("demos")):
         from agents.policies import load_policy
 
         if bc.get("demos"):
@@ -263,9 +332,11 @@ def train(
                 stats = {"teacher_episodes": -1, "teacher_exact_map_rate": float("nan")}
         else:
             teacher = load_policy(str(bc["teacher"]), task=task)
-            demo_env = make_vec_env(ENV_ID_V1, n_envs, seed=seed + 10_000, **env_kwargs)
+            demo_env = make_vec_env(
+                ENV_ID_V1, n_envs, seed=seed + 10_000, torch_threads=threads, **env_kwargs
+            )
             obs, acts, rets, stats = collect_demonstrations(
-                teacher, demo_env, int(bc.get("transitions", 20_000)), float(model.gamma)
+                teacher, demo_env, n_demos, float(model.gamma), progress
             )
             demo_env.close()
             arrays: dict[str, Any] = {"actions": acts, "returns": rets}
@@ -287,13 +358,18 @@ def train(
             **stats,
             "teacher": bc["teacher"],
             "transitions": len(acts),
+            "transitions_asked": n_demos,
             "demo_seed": seed + 10_000,
             "epochs": [{k: round(v, 4) for k, v in e.items()} for e in losses],
             "wall_seconds": round(time.time() - started, 1),
         }
     curve = _curve_callback(float(cfg.get("target_exact_map_rate", 0.8)), 200)
+    ppo_started = time.time()
     if timesteps > 0:
-        model.learn(total_timesteps=timesteps, callback=curve, progress_bar=progress)
+        # Our own bar: SB3's needs rich, which `make` does not install, and draws on any stderr.
+        bar = ProgressBarCallback(timesteps, progress)
+        model.learn(total_timesteps=timesteps, callback=CallbackList([curve, bar]))
+    ppo_seconds = time.time() - ppo_started
     path = out / "model.zip"
     model.save(path)
     record.update(
@@ -310,6 +386,9 @@ def train(
             "env_kwargs": env_kwargs,
             "config": cfg,
             "wall_seconds": round(time.time() - started, 1),
+            # PPO alone (rollouts and updates; SB3 completes the last rollout past timesteps).
+            "ppo_wall_seconds": round(ppo_seconds, 1),
+            "ppo_steps_per_s": round(model.num_timesteps / ppo_seconds, 1) if timesteps else None,
             "time_to_target": curve.time_to_target,
             "target_exact_map_rate": float(cfg.get("target_exact_map_rate", 0.8)),
             "command": " ".join(["sonar-env", *sys.argv[1:]])

@@ -7,6 +7,9 @@ stride-4 first layer blurs 2.5 cm cells away. Stacking occupancy and observed in
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import gymnasium as gym
 import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -54,3 +57,23 @@ def _shape(space: gym.Space) -> tuple[int, ...]:
     if space.shape is None:
         raise ValueError(f"MapFeatures needs Box observations with a shape, got {space}")
     return tuple(space.shape)
+
+
+def policy_kwargs(features_dim: int = 128, net_arch: Sequence[int] = (128, 128)) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` for ``MultiInputPolicy`` with :class:`MapFeatures` (what train uses).
+
+    ``PPO("MultiInputPolicy", env, policy_kwargs=agents.policy_kwargs())`` gives the network
+    of `sonar-env train`: one small CNN over both maps instead of a NatureCNN per map.
+
+    Args:
+        features_dim: Output size of the map branch.
+        net_arch: Hidden layers of the policy and value heads.
+
+    Returns:
+        The keywords, ready for SB3.
+    """
+    return {
+        "features_extractor_class": MapFeatures,
+        "features_extractor_kwargs": {"features_dim": int(features_dim)},
+        "net_arch": [int(n) for n in net_arch],
+    }

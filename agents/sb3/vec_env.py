@@ -218,7 +218,12 @@ class GymnasiumVecEnvAdapter(VecEnv):
 
 
 def make_vec_env(
-    env_id: str, n_envs: int, seed: int | None = 0, workers: int = 1, **env_kwargs: Any
+    env_id: str,
+    n_envs: int,
+    seed: int | None = 0,
+    workers: int = 1,
+    torch_threads: int | None = 1,
+    **env_kwargs: Any,
 ) -> GymnasiumVecEnvAdapter:
     """An SB3 ``VecEnv`` of ``n_envs`` sub-envs stepped as one batch (and sharded).
 
@@ -228,12 +233,18 @@ def make_vec_env(
     ranks; episodes, rewards and dones are those of a ``DummyVecEnv`` of ``gym.make``
     envs seeded the same way.
 
+    It also sets torch to ``torch_threads`` intra-op threads (one by default), since a plain
+    ``PPO("MultiInputPolicy", env)`` on it is what users write first: with torch's default
+    of a thread per core, its threads spin against the env on a small machine, and on the
+    shared 2-core one it trained 10x slower (2.5 against 26 env steps/s, issue 23).
+
     Args:
         env_id: A registered id with a ``vector_entry_point`` (``sonar_env/SonarMapping-v0``
             or ``-v1``).
         n_envs: Number of sub-envs.
         seed: Seed of sub-env 0 (None: unseeded).
         workers: Processes to shard the batch over, this one included (1: in-process).
+        torch_threads: ``torch.set_num_threads`` of this process (None: leave torch as it is).
         **env_kwargs: Keywords of the env (``task=``, ``split=``, ``reward=``, ...).
 
     Returns:
@@ -247,6 +258,14 @@ def make_vec_env(
 
     if int(n_envs) != n_envs or n_envs < 1:
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+    if torch_threads is not None:
+        if int(torch_threads) != torch_threads or torch_threads < 1:
+            raise ValueError(
+                f"torch_threads must be a positive integer or None, got {torch_threads!r}"
+            )
+        import torch
+
+        torch.set_num_threads(int(torch_threads))
     spec = gym.spec(env_id)
     if spec.vector_entry_point is None:
         raise ValueError(

@@ -15,7 +15,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--policy",
         required=True,
         help="static, random, heuristic, nbv, openloop, ppo (the shipped model), ppo_infogain, "
-        "expert (v1: the privileged ceiling, simulator only) or a model path (required)",
+        "expert (v1: the privileged ceiling, simulator only), a model path, or v1: a user's "
+        "module:function returning an object with SB3's predict (required)",
     )
     parser.add_argument(
         "--episodes", type=int, default=200, help="episodes to run (default: %(default)s)"

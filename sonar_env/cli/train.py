@@ -56,6 +56,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--n-envs", type=int, help="parallel envs (default: the config's)")
     parser.add_argument(
+        "--bc-transitions",
+        type=int,
+        default=None,
+        help="v1: teacher transitions to clone on before PPO, 0 for none (default: the "
+        "config's, scaled by --timesteps over the config's timesteps)",
+    )
+    parser.add_argument(
         "--out",
         type=Path,
         required=True,
@@ -109,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
             args.workers,
             not args.no_progress,
             args.init,
+            args.bc_transitions,
         )
         print(f"saved {path}")
         return 0
