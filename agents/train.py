@@ -10,7 +10,8 @@ timesteps, the learning curve).
 
 The demonstrations scale with the budget (:func:`bc_transitions`): ``--timesteps 2048``
 on a config of 60,000 PPO steps and 12,000 transitions clones on 410, so a tiny budget is a
-tiny run (a newcomer's first try ran 7.5 minutes of cloning, issue 23).
+tiny run (a newcomer's first try ran 7.5 minutes of cloning, issue 23). A ``[stop_aware]``
+table wraps the training env in :class:`agents.sb3.stop_aware.StopAwareVecEnv`.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import sys
 import time
 import tomllib
 from collections import deque
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -300,6 +302,13 @@ def train(
     train_env: Any = make_vec_env(
         ENV_ID_V1, n_envs, seed=seed, workers=workers, torch_threads=threads, **env_kwargs
     )
+    stop_aware = None
+    if "stop_aware" in cfg:
+        from agents.sb3.stop_aware import StopAwareConfig, StopAwareVecEnv
+
+        # What the learner sees of the step limit; the env (and its episodes) is untouched.
+        stop_aware = StopAwareConfig.from_table(cfg["stop_aware"])
+        train_env = StopAwareVecEnv(train_env, stop_aware)
     venv = VecMonitor(train_env)
     pol = cfg.get("policy", {})
     model = PPO(
@@ -384,6 +393,7 @@ def train(
             "seed": seed,
             "train_env_seeds": f"sub-env i of the adapter: {seed} + i, then SB3 auto-resets",
             "env_kwargs": env_kwargs,
+            "stop_aware": None if stop_aware is None else asdict(stop_aware),
             "config": cfg,
             "wall_seconds": round(time.time() - started, 1),
             # PPO alone (rollouts and updates; SB3 completes the last rollout past timesteps).

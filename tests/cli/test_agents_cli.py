@@ -107,6 +107,16 @@ def test_train_draws_its_bars_on_a_terminal(tmp_path: Path) -> None:
     assert b"demonstrations" in drawn and b"training" in drawn
 
 
+def test_train_with_the_stop_aware_config_records_it(tmp_path: Path) -> None:
+    from agents.train import train
+
+    config = Path(__file__).parents[2] / "agents" / "configs" / "ppo_v1_stop_aware.toml"
+    train("cluster", tmp_path, timesteps=64, n_envs=4, config=config, demonstrations=0)
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["stop_aware"] == {"truncation_penalty": 1.0, "limit_is_terminal": True}
+    assert run["bc"] is None  # --bc-transitions 0: no cloning
+
+
 def test_bc_transitions_scale_with_the_budget() -> None:
     from agents.train import bc_transitions, load_config
 
