@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from sonar_env.deprecation import deprecated_aliases
-from sonar_env.envs import ENV_ID_V1
+from sonar_env.envs import NEWEST, env_id
 from sonar_env.progress import progress_bar
 
 #: The checked-in default config of `train --env v1`.
@@ -252,6 +252,7 @@ def train(
     progress: bool = True,
     init: Path | None = None,
     demonstrations: int | None = None,
+    version: str = NEWEST,
 ) -> Path:
     """Train PPO on ``task``'s train split; save ``out/model.zip`` and its run record.
 
@@ -268,6 +269,7 @@ def train(
         init: A saved model to fine-tune instead of cloning a teacher.
         demonstrations: Teacher transitions to clone on, whatever the budget (None:
             :func:`bc_transitions`).
+        version: The SonarMapping version to train on (v1 or later; `--env`).
 
     Returns:
         The path of the saved model.
@@ -287,6 +289,9 @@ def train(
 
     if task not in sonar_env.TASKS:
         raise ValueError(f"--task must be one of {sorted(sonar_env.TASKS)}, got {task!r}")
+    if version == "v0":
+        raise ValueError("SonarMapping-v0 has its own trainer: run it with --env v0")
+    env = env_id(version)
     cfg = load_config(config)
     reward = reward or str(cfg.get("reward", "shadow"))
     timesteps = int(cfg.get("timesteps", 100_000) if timesteps is None else timesteps)
@@ -300,7 +305,7 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     env_kwargs = {"task": task, "split": "train", "reward": reward, **cfg.get("env", {})}
     train_env: Any = make_vec_env(
-        ENV_ID_V1, n_envs, seed=seed, workers=workers, torch_threads=threads, **env_kwargs
+        env, n_envs, seed=seed, workers=workers, torch_threads=threads, **env_kwargs
     )
     stop_aware = None
     if "stop_aware" in cfg:
@@ -342,7 +347,7 @@ def train(
         else:
             teacher = load_policy(str(bc["teacher"]), task=task)
             demo_env = make_vec_env(
-                ENV_ID_V1, n_envs, seed=seed + 10_000, torch_threads=threads, **env_kwargs
+                env, n_envs, seed=seed + 10_000, torch_threads=threads, **env_kwargs
             )
             obs, acts, rets, stats = collect_demonstrations(
                 teacher, demo_env, n_demos, float(model.gamma), progress
@@ -384,7 +389,7 @@ def train(
     record.update(
         {
             "algo": "ppo",
-            "env": ENV_ID_V1,
+            "env": env,
             "task": task,
             "reward": reward,
             "timesteps": timesteps,

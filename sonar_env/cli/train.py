@@ -117,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
             not args.no_progress,
             args.init,
             args.bc_transitions,
+            args.env,
         )
         print(f"saved {path}")
         return 0

@@ -83,7 +83,7 @@ def test_train_runs_to_the_end_without_a_terminal(tmp_path: Path) -> None:
     assert "\r" not in p.stderr and "it/s" not in p.stderr  # no bar into a log
     assert (tmp_path / "run" / "model.zip").exists()
     run = json.loads((tmp_path / "run" / "run.json").read_text())
-    assert all(k in run for k in RUN_KEYS)
+    assert all(k in run for k in RUN_KEYS) and run["env"] == "sonar_env/SonarMapping-v1"
     assert run["ppo_steps_per_s"] > 0 and run["ppo_wall_seconds"] > 0
     # 12,000 transitions for 60,000 steps: 26 for 128 (it runs on until an episode ends).
     assert run["bc"]["transitions_asked"] == 26
