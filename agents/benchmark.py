@@ -48,10 +48,12 @@ def run_jobs(
     env_kwargs: dict[str, Any],
     ray_address: str | None,
     version: str = "v1",
+    trusted: bool = False,
     progress: bool = False,
 ) -> list[list[Episode]]:
     """Run (task, policy, seeds) jobs here, or as Ray tasks on the cluster at ``ray_address``.
 
+    ``trusted`` allows stable-baselines3 ``.zip`` policies (``--trust-policy``);
     ``progress``: here, a bar of episodes on stderr when it is a terminal.
     """
     if ray_address is None:
@@ -60,13 +62,15 @@ def run_jobs(
         )
         done = []
         for t, p, s in jobs:
-            done.append(run_episodes(p, t, s, env_kwargs=env_kwargs, version=version))
+            done.append(
+                run_episodes(p, t, s, env_kwargs=env_kwargs, version=version, trusted=trusted)
+            )
             bar.update(len(s))
         bar.close()
         return done
     from agents.distributed import ray_map
 
-    return ray_map(jobs, env_kwargs, ray_address, version=version)
+    return ray_map(jobs, env_kwargs, ray_address, version=version, trusted=trusted)
 
 
 def benchmark(
@@ -77,12 +81,14 @@ def benchmark(
     env_kwargs: dict[str, Any] | None = None,
     ray_address: str | None = None,
     version: str = "v1",
+    trusted: bool = False,
     progress: bool = False,
 ) -> dict[str, Any]:
     """Run the benchmark on SonarMapping ``version``; the JSON-ready ``results[task][policy]``.
 
-    A policy is a name :func:`agents.policies.load_policy` knows, ``expert``, a ``.zip`` or
-    a user's ``module:function`` (its row is keyed by that text); ``progress`` draws a bar on
+    A policy is a name :func:`agents.policies.load_policy` knows, ``expert``, a policy file
+    or a user's ``module:function`` (its row is keyed by that text); ``trusted`` allows
+    stable-baselines3 ``.zip`` policies (``--trust-policy``); ``progress`` draws a bar on
     stderr when it is a terminal.
     """
     import sonar_env
@@ -94,18 +100,24 @@ def benchmark(
     if unknown:
         raise ValueError(f"--tasks: unknown {unknown}; known: {', '.join(sorted(sonar_env.TASKS))}")
     known = (*POLICY_NAMES, "expert")
-    bad = [p for p in policies if p not in known and not p.endswith(".zip") and not is_plugin(p)]
+    files = (".zip", ".policy.json", ".safetensors")
+    bad = [p for p in policies if p not in known and not p.endswith(files) and not is_plugin(p)]
     if bad:
         raise ValueError(
-            f"--policies: unknown {bad}; known: {', '.join(known)}, a .zip or module:function"
+            f"--policies: unknown {bad}; known: {', '.join(known)}, a policy file "
+            f"({', '.join(files)}) or module:function"
         )
+    if not trusted and any(p.endswith(".zip") for p in policies):
+        from agents.policy_files import untrusted_zip_error
+
+        raise untrusted_zip_error(Path(next(p for p in policies if p.endswith(".zip"))))
     kwargs = env_kwargs or {}
     seeds = {t: episode_seeds(seed + i, episodes) for i, t in enumerate(TASK_NAMES) if t in tasks}
     for t in tasks:
         seeds.setdefault(t, episode_seeds(seed + 1000, episodes))
     jobs = [(t, p, c) for t in tasks for p in policies for c in _chunks(seeds[t], CHUNK)]
     started = time.time()
-    done = run_jobs(jobs, kwargs, ray_address, version=version, progress=progress)
+    done = run_jobs(jobs, kwargs, ray_address, version=version, trusted=trusted, progress=progress)
     per: dict[str, dict[str, list[Episode]]] = {t: {p: [] for p in policies} for t in tasks}
     for (t, p, _), eps in zip(jobs, done, strict=True):
         per[t][p].extend(eps)
@@ -222,8 +234,13 @@ def plot_exact_vs_moves(out: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -> None:
-    """One test episode of ``policy`` on ``task``: the map after each step (up to ``frames``)."""
+def plot_strip(
+    task: str, policy: str, seed: int, path: Path, frames: int = 6, trusted: bool = False
+) -> None:
+    """One test episode of ``policy`` on ``task``: the map after each step (up to ``frames``).
+
+    ``trusted`` allows a stable-baselines3 ``.zip`` policy (``--trust-policy``).
+    """
     import gymnasium as gym
     import matplotlib
 
@@ -235,7 +252,7 @@ def plot_strip(task: str, policy: str, seed: int, path: Path, frames: int = 6) -
     from sonar_env.envs.rendering import draw_axes
     from sonar_env.robot import Command
 
-    pol = load_policy(policy, task=task)
+    pol = load_policy(policy, task=task, trusted=trusted)
     env = gym.make(ENV_ID_V1, task=task, split="test")
     obs, info = env.reset(seed=seed)
     u: Any = env.unwrapped
@@ -325,8 +342,13 @@ def plot_learning_curves(out: dict[str, Any], path: Path) -> bool:
     return True
 
 
-def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> list[Path]:
-    """Leaderboard and figures into ``directory``; the paths written."""
+def write_report(
+    out: dict[str, Any], directory: Path, strips: bool = True, trusted: bool = False
+) -> list[Path]:
+    """Leaderboard and figures into ``directory``; the paths written.
+
+    ``trusted`` allows stable-baselines3 ``.zip`` policies in the strips (``--trust-policy``).
+    """
     directory.mkdir(parents=True, exist_ok=True)
     written = [
         directory / "leaderboard.md",
@@ -350,7 +372,7 @@ def write_report(out: dict[str, Any], directory: Path, strips: bool = True) -> l
             eps = out["per_episode"][task][best]
             seed = next((e["seed"] for e in eps if e["exact_map"]), eps[0]["seed"])
             path = directory / f"strip_{task}.png"
-            plot_strip(task, best, seed, path)
+            plot_strip(task, best, seed, path, trusted=trusted)
             written.append(path)
     return written
 
@@ -397,11 +419,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="ADDR",
         help="run on the Ray cluster at ADDR ('auto', 'ray://host:10001', or 'local' for a "
-        "local one) (default: no Ray, this process)",
+        "Ray of this machine on 127.0.0.1 only, with token authentication; a cluster you name "
+        "should use RAY_AUTH_MODE=token, see docs/agents.md) (default: no Ray, this process)",
     )
     parser.add_argument(
         "--no-strips", action="store_true", help="skip the episode strips (default: drawn)"
     )
+    from agents.policy_files import add_trust_argument
+
+    add_trust_argument(parser)
     add_odometry_argument(parser)
     parser.add_argument(
         "--no-progress",
@@ -423,6 +449,7 @@ def run(args: argparse.Namespace) -> int:
         odometry_kwargs(args.odometry, args.env),
         ray_address=args.ray,
         version=args.env,
+        trusted=args.trust_policy,
         progress=not args.no_progress,
     )
     out["odometry"] = args.odometry
@@ -430,7 +457,7 @@ def run(args: argparse.Namespace) -> int:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2))
     directory = args.out or args.json.parent / "benchmark"
-    write_report(out, directory, strips=not args.no_strips)
+    write_report(out, directory, strips=not args.no_strips, trusted=args.trust_policy)
     print(leaderboard(out))
     print(f"results in {args.json}; leaderboard and figures in {directory}/")
     return 0

@@ -72,12 +72,14 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
     reset_options: dict[str, Any] | None = None,
     version: str = "v1",
+    trusted: bool = False,
     progress: bool = False,
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on ``task``/``split`` of SonarMapping ``version``; a JSON summary.
 
     ``policy`` is anything :func:`agents.policies.load_policy` takes, ``module:function``
-    included; ``progress`` draws a bar on stderr when it is a terminal.
+    included; ``trusted`` allows a stable-baselines3 ``.zip`` policy (``--trust-policy``);
+    ``progress`` draws a bar on stderr when it is a terminal.
 
     Raises:
         ValueError: On a bad episode count, task or policy.
@@ -90,7 +92,15 @@ def evaluate(
         raise ValueError(f"--task must be one of {sorted(sonar_env.TASKS)}, got {task!r}")
     kwargs = env_kwargs or {}
     eps = run_episodes(
-        policy, task, episode_seeds(seed, episodes), split, kwargs, reset_options, version, progress
+        policy,
+        task,
+        episode_seeds(seed, episodes),
+        split,
+        kwargs,
+        reset_options,
+        version,
+        trusted,
+        progress,
     )
     return {
         "policy": policy,
@@ -135,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
         kwargs,
         reset_options,
         args.env,
-        not args.no_progress,
+        trusted=args.trust_policy,
+        progress=not args.no_progress,
     )
     report(out, args.json)
     return 0
@@ -143,5 +154,5 @@ def run(args: argparse.Namespace) -> int:
 
 # The names of v1's first release, before versions became data (one version more).
 __getattr__ = deprecated_aliases(
-    __name__, {"evaluate_v1": "evaluate", "run_v1": "run", "add_v1_arguments": "add_arguments"}
+    __name__, {"evaluate": "evaluate", "run_v1": "run", "add_arguments": "add_arguments"}
 )

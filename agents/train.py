@@ -4,9 +4,10 @@ stable-baselines3 PPO on :func:`agents.make_vec_env` (the SB3 adapter of the bat
 optionally warm-started by behaviour cloning of a baseline (``[bc]`` in the config): the
 policy learns the teacher's actions and the value head its discounted returns on
 ``bc.transitions`` steps of the train split, then PPO fine-tunes. Every run writes
-``DIR/model.zip``, ``DIR/run.json`` (config, seeds, wall time, steps, time to target) and
-``DIR/curve.json`` (the training episodes' exact-map and shadowed-resolved rates against
-timesteps, the learning curve).
+``DIR/model.zip`` (SB3's, for ``--init``), ``DIR/model.policy.json`` + ``.safetensors``
+(the same policy, loaded without unpickling by ``--policy``), ``DIR/run.json`` (config,
+seeds, wall time, steps, time to target) and ``DIR/curve.json`` (the training episodes'
+exact-map and shadowed-resolved rates against timesteps, the learning curve).
 
 The demonstrations scale with the budget (:func:`bc_transitions`): ``--timesteps 2048``
 on a config of 60,000 PPO steps and 12,000 transitions clones on 410, so a tiny budget is a
@@ -386,6 +387,10 @@ def train(
     ppo_seconds = time.time() - ppo_started
     path = out / "model.zip"
     model.save(path)
+    from agents.policy_files import save_policy
+
+    # model.policy.json + .safetensors: evaluated with no --trust-policy (no unpickling).
+    save_policy(model.policy, out / "model")
     record.update(
         {
             "algo": "ppo",
@@ -421,4 +426,4 @@ def train(
 
 
 # The names of v1's first release, before versions became data (one version more).
-__getattr__ = deprecated_aliases(__name__, {"train_v1": "train", "load_config_v1": "load_config"})
+__getattr__ = deprecated_aliases(__name__, {"train": "train", "load_config": "load_config"})

@@ -42,7 +42,14 @@ def load_model(path: Path, env: Any = None) -> Any:
     Returns:
         The loaded ``PPO`` or ``DQN`` model, on the CPU.
     """
+    import sys
+
     from stable_baselines3 import DQN, PPO
 
+    from agents.sb3 import features
+
+    # A zip pickles its features extractor by module path: models saved before the
+    # extractors moved into agents.sb3 name agents.features.
+    sys.modules.setdefault("agents.features", features)
     cls: type[PPO] | type[DQN] = DQN if model_algo(path) == "dqn" else PPO
     return cls.load(path, env=env, device="cpu")
