@@ -28,11 +28,13 @@ import numpy as np
 
 from agents.rollouts import (
     Episode,
+    odometry_kwargs,
     run_episodes,
     summarise,
 )
 from agents.seeding import episode_seeds
 from sonar_env.blas import single_thread_blas
+from sonar_env.progress import progress_bar
 
 TASK_NAMES = ("cluster", "multi", "room")
 DEFAULT_POLICIES = ("static", "random", "heuristic", "nbv", "openloop", "ppo")
@@ -50,16 +52,25 @@ def run_jobs(
     ray_address: str | None,
     version: str = "v1",
     trusted: bool = False,
+    progress: bool = False,
 ) -> list[list[Episode]]:
     """Run (task, policy, seeds) jobs here, or as Ray tasks on the cluster at ``ray_address``.
 
-    ``trusted`` allows stable-baselines3 ``.zip`` policies (``--trust-policy``).
+    ``trusted`` allows stable-baselines3 ``.zip`` policies (``--trust-policy``);
+    ``progress``: here, a bar of episodes on stderr when it is a terminal.
     """
     if ray_address is None:
-        return [
-            run_episodes(p, t, s, env_kwargs=env_kwargs, version=version, trusted=trusted)
-            for t, p, s in jobs
-        ]
+        bar = progress_bar(
+            total=sum(len(s) for _, _, s in jobs), desc="benchmark", enabled=progress
+        )
+        done = []
+        for t, p, s in jobs:
+            done.append(
+                run_episodes(p, t, s, env_kwargs=env_kwargs, version=version, trusted=trusted)
+            )
+            bar.update(len(s))
+        bar.close()
+        return done
     from agents.distributed import ray_map
 
     return ray_map(jobs, env_kwargs, ray_address, version=version, trusted=trusted)
@@ -74,23 +85,29 @@ def benchmark(
     ray_address: str | None = None,
     version: str = "v1",
     trusted: bool = False,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Run the benchmark on SonarMapping ``version``; the JSON-ready ``results[task][policy]``.
 
+    A policy is a name :func:`agents.policies.load_policy` knows, ``expert``, a policy file
+    or a user's ``module:function`` (its row is keyed by that text).
+
     Args:
         tasks: Task names of ``version``'s table.
-        policies: Policy names or ``.zip`` paths (``expert``: the privileged ceiling).
+        policies: Policy names, policy files or ``module:function`` specs (``expert``: the
+            privileged ceiling).
         episodes: Test episodes per task and policy.
         seed: Scene seed.
         env_kwargs: More keywords of the env.
         ray_address: A Ray cluster to run on, or None.
         version: "v1" or "v2".
         trusted: Allow stable-baselines3 ``.zip`` policies (``--trust-policy``).
+        progress: Draw a progress bar on stderr when it is a terminal.
 
     Raises:
         ValueError: On an unknown version, task or policy, or fewer than one episode.
     """
-    from agents.policies import POLICY_NAMES
+    from agents.policies import POLICY_NAMES, is_plugin
     from sonar_env.tasks import TASK_TABLES
 
     if version not in TASK_TABLES:
@@ -106,11 +123,11 @@ def benchmark(
         raise ValueError(f"--tasks: unknown {unknown}; known: {', '.join(sorted(table))}")
     known = (*POLICY_NAMES, "expert")
     files = (".zip", ".policy.json", ".safetensors")
-    bad = [p for p in policies if p not in known and not p.endswith(files)]
+    bad = [p for p in policies if p not in known and not p.endswith(files) and not is_plugin(p)]
     if bad:
         raise ValueError(
-            f"--policies: unknown {bad}; known: {', '.join(known)} or a policy file "
-            f"({', '.join(files)})"
+            f"--policies: unknown {bad}; known: {', '.join(known)}, a policy file "
+            f"({', '.join(files)}) or module:function"
         )
     if not trusted and any(p.endswith(".zip") for p in policies):
         from agents.policy_files import untrusted_zip_error
@@ -122,7 +139,7 @@ def benchmark(
         seeds.setdefault(t, episode_seeds(seed + 1000, episodes))
     jobs = [(t, p, c) for t in tasks for p in policies for c in _chunks(seeds[t], CHUNK)]
     started = time.time()
-    done = run_jobs(jobs, kwargs, ray_address, version=version, trusted=trusted)
+    done = run_jobs(jobs, kwargs, ray_address, version=version, trusted=trusted, progress=progress)
     per: dict[str, dict[str, list[Episode]]] = {t: {p: [] for p in policies} for t in tasks}
     for (t, p, _), eps in zip(jobs, done, strict=True):
         per[t][p].extend(eps)
@@ -391,6 +408,7 @@ def write_report(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of `sonar-env benchmark`."""
+    from agents.evaluate import add_odometry_argument
     from sonar_env.envs import NEWEST, VERSIONS
 
     parser.add_argument(
@@ -405,8 +423,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policies",
         default=",".join(DEFAULT_POLICIES),
-        help="comma-separated policies or .zip paths; `expert` adds the privileged ceiling "
-        "(default: %(default)s)",
+        help="comma-separated policies, .zip paths or module:function (a function of the "
+        "task that returns an object with SB3's predict); `expert` adds the privileged "
+        "ceiling (default: %(default)s)",
     )
     parser.add_argument(
         "--episodes",
@@ -438,6 +457,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from agents.policy_files import add_trust_argument
 
     add_trust_argument(parser)
+    add_odometry_argument(parser)
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (default: a bar when stderr is a terminal)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -450,10 +475,13 @@ def run(args: argparse.Namespace) -> int:
         policies,
         args.episodes,
         args.seed,
+        odometry_kwargs(args.odometry, args.env),
         ray_address=args.ray,
         version=args.env,
         trusted=args.trust_policy,
+        progress=not args.no_progress,
     )
+    out["odometry"] = args.odometry
     out["command"] = " ".join(["sonar-env", *sys.argv[1:]]) if sys.argv else None
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2))

@@ -17,6 +17,7 @@ line's ``--trust-policy``): SB3 unpickles the zip, so a crafted one runs any cod
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +63,7 @@ def load_model_file(path: Path, trusted: bool = False) -> Any:
         return load_policy_file(path)
     raise ValueError(
         f"policy {str(path)!r} is neither one of {', '.join(POLICY_NAMES)} nor an existing "
-        f"{CONFIG_SUFFIX}, .safetensors or stable-baselines3 .zip"
+        f"{CONFIG_SUFFIX}, .safetensors or stable-baselines3 .zip, nor module:function"
     )
 
 
@@ -89,7 +90,8 @@ def load_policy(
     Args:
         name_or_path: static, random, heuristic, nbv, openloop, ppo, ppo_infogain, a
             ``.policy.json`` (or its ``.safetensors``) written by :mod:`agents.policy_files`,
-            or a ``.zip`` saved by stable-baselines3 (with ``trusted=True`` only).
+            a ``.zip`` saved by stable-baselines3 (with ``trusted=True`` only), or a user's
+            ``module:function`` (:func:`load_plugin`).
         task: The v1 task (cluster, multi, room): picks the shipped model and the open-loop
             plan. ``"ppo"`` without a task is v0's shipped PPO.
         seed: Seed of the random baseline.
@@ -106,6 +108,8 @@ def load_policy(
             or a malformed policy file.
     """
     name = str(name_or_path)
+    if is_plugin(name):
+        return load_plugin(name, task)
     if name in BASELINES_V1:
         return BASELINES_V1[name](seed=seed)
     if name == "openloop":
@@ -122,3 +126,51 @@ def load_policy(
             )
         return load_policy_file(path)
     return load_model_file(Path(name), trusted=trusted)
+
+
+#: ``package.module:function``: dotted identifiers, one colon, an identifier.
+_PLUGIN = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*")
+
+
+def is_plugin(name: str) -> bool:
+    """Whether ``name`` names a user's policy factory, ``module:function``."""
+    return _PLUGIN.fullmatch(name) is not None
+
+
+def load_plugin(spec: str, task: str | None) -> Any:
+    """A user's policy: import ``module``, call ``function(task)``, check it has ``predict``.
+
+    The module is found on ``sys.path`` (``PYTHONPATH``), as ``python -m`` finds one; it is
+    the user's own code, named on their command line.
+
+    Args:
+        spec: ``module:function``, e.g. ``my_pkg.my_module:make_policy``.
+        task: The task the policy plays, passed to ``function``.
+
+    Returns:
+        What ``function`` returned: anything with SB3's
+        ``predict(obs, state, episode_start, deterministic) -> (action, state)``.
+
+    Raises:
+        ValueError: If the module cannot be imported, has no such function, or the object
+            returned has no callable ``predict``.
+    """
+    import importlib
+
+    module_name, func_name = spec.split(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        raise ValueError(
+            f"policy {spec!r}: cannot import {module_name!r} ({exc}); put its folder on PYTHONPATH"
+        ) from None
+    factory = getattr(module, func_name, None)
+    if not callable(factory):
+        raise ValueError(f"policy {spec!r}: {module_name} has no function {func_name!r}")
+    policy = factory(task)
+    if not callable(getattr(policy, "predict", None)):
+        raise ValueError(
+            f"policy {spec!r}: {func_name}({task!r}) returned {type(policy).__name__}, which "
+            "has no predict(obs, state, episode_start, deterministic)"
+        )
+    return policy

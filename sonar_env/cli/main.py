@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 import warnings
 from collections.abc import Sequence
@@ -126,7 +127,8 @@ def _warning_line(
     lineno: int,
     line: str | None = None,
 ) -> str:
-    return f"sonar-env: warning: {' '.join(str(message).split())}\n"
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(message))  # Gymnasium colours its warnings
+    return f"sonar-env: warning: {' '.join(text.split())}\n"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -148,6 +150,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         # A warning is a line for the user too (errors are), not a file, a line number and
         # the source line that raised it.
         warnings.formatwarning = _warning_line
+    # A command names its version (--env, the newest by default): Gymnasium's notice that an
+    # older one is "out of date" tells its user nothing (library users still get it).
+    warnings.filterwarnings(
+        "ignore", message=r".*SonarMapping-v\d+ is out of date", category=DeprecationWarning
+    )
     try:
         args = build_parser().parse_args(argv)
         if getattr(args, "command_missing", None):
