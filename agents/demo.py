@@ -23,7 +23,9 @@ def run(args: argparse.Namespace) -> int:
         if (p != "openloop" or all(t in plans for t in TASK_NAMES))
         and (p != "ppo" or all(shipped_model("ppo", t).exists() for t in TASK_NAMES))
     ]
-    out = benchmark(list(TASK_NAMES), policies, args.v1_episodes, args.seed)
+    # The privileged expert's row is the ceiling every other score is read against.
+    policies.append("expert")
+    out = benchmark(list(TASK_NAMES), policies, args.v1_episodes, args.seed, version=args.env)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "benchmark.json").write_text(json.dumps(out, indent=2))
     write_report(out, args.out)
