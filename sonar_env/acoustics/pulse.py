@@ -64,6 +64,36 @@ def pulse_table(rig: Rig, oversample: int = OVERSAMPLE) -> NDArray[np.float64]:
     return padded[j[None, :] * oversample + k[:, None]]
 
 
+def cached_pulse_table(rig: Rig, oversample: int = OVERSAMPLE) -> NDArray[np.float64]:
+    """:func:`pulse_table`, computed once per pulse shape and returned as a new array.
+
+    The pulse depends on the carrier, the burst length, the resonance's Q and the sample
+    rate alone, not on the gains, noise or positions a randomised episode draws: its FFT and
+    two convolutions ran for every randomised episode (issue 25), a tenth of a batched step.
+
+    Returns:
+        A writable copy (the kernels take writable arrays), equal to ``pulse_table(rig,
+        oversample)`` element for element.
+    """
+    key = (
+        float(rig.center_frequency_hz),
+        int(rig.burst_cycles),
+        float(rig.quality_factor),
+        float(rig.sample_rate),
+        int(oversample),
+    )
+    table = _TABLES.get(key)
+    if table is None:
+        if len(_TABLES) >= 16:
+            _TABLES.clear()
+        table = _TABLES[key] = pulse_table(rig, oversample)
+    return table.copy()
+
+
+# cached_pulse_table's tables by pulse shape (a dict, not lru_cache: the rig is not the key).
+_TABLES: dict[tuple[float, int, float, float, int], NDArray[np.float64]] = {}
+
+
 def _damped_frequency(rig: Rig) -> float:
     """w_d = w0 sqrt(1 - 1/(4 Q^2)), the resonance's ringing frequency, rad/s."""
     w0 = 2.0 * math.pi * rig.center_frequency_hz

@@ -44,7 +44,7 @@ from sonar_env.acoustics.medium import Medium
 from sonar_env.acoustics.physics import PhysicsModel
 from sonar_env.acoustics.pulse import (
     OVERSAMPLE,
-    pulse_table,
+    cached_pulse_table,
     receive_band_filter,
     receive_band_warmup,
 )
@@ -127,7 +127,7 @@ class EchoSimulator:
             self.medium.absorption_db_per_m(r.center_frequency_hz) * math.log(10) / 20
         )
         self.ka = 2.0 * math.pi / self.wavelength * r.aperture_radius
-        self.table = pulse_table(r, self.oversample)
+        self.table = cached_pulse_table(r, self.oversample)
         self.taps = self.table.shape[1]
         self.n = r.n_transducers
         self.positions = r.position_array

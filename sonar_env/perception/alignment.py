@@ -257,11 +257,13 @@ def _coarse(
                 for k in range(det.shape[0]):
                     wx = px + dx + c * det[k, 0] - s * det[k, 1]
                     wy = py + dy + s * det[k, 0] + c * det[k, 1]
-                    m = 0.0
+                    # The best kernel value is the nearest point's: exp is monotone, so one
+                    # exp of the least squared distance, not one per point (issue 25).
+                    nearest = math.inf
                     for j in range(pts.shape[0]):
-                        v = math.exp(-((pts[j, 0] - wx) ** 2 + (pts[j, 1] - wy) ** 2) * inv)
-                        m = max(m, v)
-                    score += m
+                        nearest = min(nearest, (pts[j, 0] - wx) ** 2 + (pts[j, 1] - wy) ** 2)
+                    if pts.shape[0]:
+                        score += max(0.0, math.exp(-nearest * inv))
                 # Unit weight per detection against the prior's log-density.
                 score -= 0.5 * (
                     (dx * dx + dy * dy) / (sigma_xy * sigma_xy) + dh * dh / (sigma_h * sigma_h)

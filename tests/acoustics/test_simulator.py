@@ -322,3 +322,19 @@ def test_noise_words_are_splitmix64_and_lanes_index_the_table():
                 sub = (word(key ^ 0xD1B54A32D192ED03, k >> 2) >> (16 * (k & 3) + 4)) & 4095
                 ref.append(table[1, sub] if b == 0 else -table[1, sub])
         assert np.array_equal(got, np.array(ref, dtype=np.float32))
+
+
+def test_the_cached_pulse_table_is_the_computed_one_for_every_rig_of_that_shape():
+    from sonar_env.acoustics.pulse import cached_pulse_table, pulse_table
+
+    rig = Rig.paper()
+    # A randomised episode's rig: other gains and noise, the same pulse.
+    drawn = Rig.paper(tx_gain_db=(0.5,) * rig.n_transducers, noise_lsb=4.0)
+    first = cached_pulse_table(rig)
+    again = cached_pulse_table(drawn)
+    assert np.array_equal(first, pulse_table(rig))
+    assert np.array_equal(again, pulse_table(drawn))
+    assert again is not first and again.flags.writeable  # each simulator owns its copy
+    other = Rig.paper(quality_factor=4.0)
+    assert np.array_equal(cached_pulse_table(other), pulse_table(other))
+    assert not np.array_equal(cached_pulse_table(other), first)
