@@ -761,3 +761,94 @@ def first_order_batch(
             n_samples,
         )
     return outside
+
+
+@jit
+def first_order_mixed(
+    out: NDArray[np.float64],
+    samples: NDArray[np.int64],
+    offsets: NDArray[np.int64],
+    wx: NDArray[np.float64],
+    wy: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    pose: NDArray[np.float64],
+    model: NDArray[np.int64],
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    ka: NDArray[np.float64],
+    wavelength: NDArray[np.float64],
+    channel_amp: NDArray[np.float64],
+    attenuation: NDArray[np.float64],
+    c: NDArray[np.float64],
+    table: NDArray[np.float64],
+    rate: float,
+    oversample: int,
+    background: NDArray[np.float64],
+    background_row: NDArray[np.int64],
+    noisy: NDArray[np.bool_],
+    keys: NDArray[np.uint64],
+    normal: NDArray[np.float32],
+    sigma: NDArray[np.float64],
+    lo: float,
+    hi: float,
+    n_samples: int,
+    specular: bool,
+    band: NDArray[np.float64],
+    warmup: int,
+    top: int,
+) -> int:  # pragma: no cover (compiled)
+    """:func:`first_order_batch` of captures each with its own air and gains: one call.
+
+    Capture ``b`` is simulated with rig model ``g = model[b]``: row ``g`` of ``ka``,
+    ``wavelength``, ``channel_amp``, ``attenuation``, ``c``, ``sigma`` and ``band``, and
+    row ``background_row[g]`` of ``background``; the rest (positions, pulse table, rate,
+    ADC) shared. Each capture's operations are those of :func:`first_order_batch` with
+    that model's constants, so a capture is the same bit for bit (a domain-randomised
+    batch: one simulator a sub-env).
+
+    Returns:
+        How many of ``samples`` lie outside a capture, summed over the captures.
+    """
+    n = px.size
+    echoes = np.empty((n * n, n_samples))
+    flat = echoes.reshape(-1)
+    outside = 0
+    for b in range(out.shape[0]):
+        echoes[:] = 0.0
+        g = model[b]
+        k0, k1 = offsets[b], offsets[b + 1]
+        x, y, cb, sb = pose[b, 0], pose[b, 1], pose[b, 2], pose[b, 3]
+        dx = wx[k0:k1] - x
+        dy = wy[k0:k1] - y
+        rig = (
+            px,
+            py,
+            ka[g],
+            wavelength[g],
+            channel_amp[g],
+            attenuation[g],
+            c[g],
+            table,
+            rate,
+            oversample,
+        )
+        first_order_capture(
+            echoes, dx * cb + dy * sb, dy * cb - dx * sb, radii[k0:k1], rig, specular
+        )
+        outside += digitize(
+            out[b],
+            flat,
+            samples,
+            background[background_row[g]],
+            noisy[b],
+            keys[b],
+            normal,
+            sigma[g],
+            lo,
+            hi,
+            band[g],
+            warmup,
+            top,
+            n_samples,
+        )
+    return outside

@@ -32,7 +32,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,6 +61,33 @@ NoiseSource = np.random.Generator | int | None
 #: A path is labelled shadowed when its two-way amplitude is below -10 dB (0.32) of the
 #: unshadowed echo: a pole 2.5-5 cm in front on the same axis takes it to -8..-13 dB per leg.
 SHADOW_THRESHOLD_DB = -10.0
+
+
+class RigTerms(NamedTuple):
+    """What a capture takes from its simulator (:meth:`EchoSimulator.acquire_each`).
+
+    Attributes:
+        shape: Everything the simulators of one compiled call must share (positions, pulse
+            table, rates, ADC, physics): simulators with equal ``shape`` mix in one call.
+        ka: Wavenumber times aperture radius.
+        wavelength: Metres.
+        channel_amp: Per (tx, rx) amplitude, counts.
+        attenuation: Absorption, 1/m of amplitude.
+        c: Speed of sound, m/s.
+        background: The rig's crosstalk, flat.
+        sigma: Noise std, counts.
+        band: The receive-band recursion times sigma (empty: white noise).
+    """
+
+    shape: tuple[Any, ...]
+    ka: float
+    wavelength: float
+    channel_amp: NDArray[np.float64]
+    attenuation: float
+    c: float
+    background: NDArray[np.float64]
+    sigma: float
+    band: NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -166,6 +194,9 @@ class EchoSimulator:
             self._band = receive_band_filter(r) * np.array([r.noise_lsb, r.noise_lsb, 1.0, 1.0])
         self._warmup = receive_band_warmup(r)
         self._tops: dict[int, tuple[NDArray[np.int64], int]] = {}
+        # acquire_each's backgrounds of the simulators it mixes (see _backgrounds).
+        self._pool: NDArray[np.float64] | None = None
+        self._pool_rows: dict[int, tuple[int, RigTerms]] = {}
 
     # ----------------------------------------------------------------- public
     def acquire(
@@ -232,6 +263,218 @@ class EchoSimulator:
         else:
             self._first_order_batch(out, picked, scenes, poses, rngs)
         return out.reshape(B, self.n, self.n, self.rig.n_samples) if samples is None else out
+
+    @cached_property
+    def rig_terms(self) -> RigTerms:
+        """This simulator's :class:`RigTerms` (computed once: a simulator is immutable)."""
+        r = self.rig
+        shape = (
+            self._px.tobytes(),
+            self._py.tobytes(),
+            self.table.shape,
+            self.table.tobytes(),
+            self._rate,
+            self.oversample,
+            self._lo,
+            self._hi,
+            r.n_samples,
+            self._specular,
+            self._band.size,
+            self._warmup,
+            self.walls,
+            self.second_order,
+        )
+        return RigTerms(
+            shape,
+            self.ka,
+            self.wavelength,
+            self.channel_amp,
+            self.attenuation,
+            self.c,
+            self._background_flat,
+            float(r.noise_lsb),
+            self._band,
+        )
+
+    def acquire_each(
+        self,
+        simulators: Sequence[EchoSimulator],
+        scenes: Sequence[Scene],
+        poses: Sequence[Pose],
+        rngs: Sequence[NoiseSource],
+        samples: NDArray[np.int64] | None = None,
+    ) -> NDArray[np.float64]:
+        """Captures each by its own simulator: capture b is ``simulators[b].acquire_batch``'s.
+
+        A domain-randomised batch has one simulator per sub-env (its own air and gains);
+        the wall-free first-order captures of simulators that share this one's
+        :attr:`RigTerms.shape` are one compiled call (issue 25: one call per sub-env
+        before), bit for bit; the others go through their own simulator's
+        :meth:`acquire_batch`, one group per simulator.
+
+        Args:
+            simulators: One simulator per capture (this one among them or not).
+            scenes: One scene per capture.
+            poses: The bar's true pose per capture.
+            rngs: The noise source per capture (see :meth:`acquire_batch`).
+            samples: Flat indices into a capture to return; None: whole captures.
+
+        Returns:
+            ADC counts, shape (B, len(samples)), or (B, n_tx, n_rx, n_samples).
+        """
+        B = len(scenes)
+        if not (len(simulators) == len(poses) == len(rngs) == B):
+            raise ValueError(
+                "simulators, scenes, poses and rngs must have one entry per capture; "
+                f"got {len(simulators)}, {B}, {len(poses)}, {len(rngs)}"
+            )
+        size = self.n * self.n * self.rig.n_samples
+        picked = self._all_samples
+        if samples is not None:
+            picked = np.ascontiguousarray(samples, dtype=np.int64)
+            if picked.ndim != 1:
+                raise ValueError(f"samples must be flat indices in [0, {size}) of a capture")
+        out = np.empty((B, picked.size))
+        shape = self.rig_terms.shape
+        mixed: list[int] = []
+        rest: dict[int, list[int]] = {}
+        for b, sim in enumerate(simulators):
+            terms = sim.rig_terms
+            first_order = not terms.shape[-1] and not (terms.shape[-2] and scenes[b].walls)
+            if first_order and terms.shape == shape:
+                mixed.append(b)
+            else:
+                rest.setdefault(id(sim), []).append(b)
+        if mixed:
+            self._first_order_mixed(
+                out,
+                picked,
+                mixed,
+                [simulators[b].rig_terms for b in mixed],
+                scenes,
+                poses,
+                rngs,
+            )
+        for members in rest.values():
+            out[members] = simulators[members[0]].acquire_batch(
+                [scenes[b] for b in members],
+                [poses[b] for b in members],
+                [rngs[b] for b in members],
+                picked,
+            )
+        return out.reshape(B, self.n, self.n, self.rig.n_samples) if samples is None else out
+
+    def _backgrounds(self, terms: list[RigTerms]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """The crosstalk of each of ``terms`` in a pool kept between calls, and its rows.
+
+        A batch's simulators change only as episodes start, a few a step: copying every
+        one's background (512 kB each) into a fresh array each call would cost more than
+        the calls it saves, so the pool keeps the rows it holds and copies in the new ones.
+
+        Returns:
+            The pool, and the row of each of ``terms``.
+        """
+        size = terms[0].background.size
+        pool = self._pool
+        if pool is None or pool.shape[0] < len(terms) or pool.shape[1] != size:
+            pool = self._pool = np.empty((max(2 * len(terms), 8), size))
+            self._pool_rows = {}
+        held: dict[int, tuple[int, RigTerms]] = {}
+        order = np.empty(len(terms), dtype=np.int64)
+        missing = []
+        for i, t in enumerate(terms):
+            hit = self._pool_rows.get(id(t))
+            if hit is not None and hit[1] is t:
+                held[id(t)] = hit
+                order[i] = hit[0]
+            else:
+                missing.append(i)
+        # The rows of terms this call does not use are free again.
+        free = iter(sorted(set(range(pool.shape[0])) - {r for r, _ in held.values()}))
+        for i in missing:
+            r = next(free)
+            pool[r] = terms[i].background
+            held[id(terms[i])] = (r, terms[i])
+            order[i] = r
+        self._pool_rows = held
+        return pool, order
+
+    def _first_order_mixed(
+        self,
+        out: NDArray[np.float64],
+        samples: NDArray[np.int64],
+        rows: list[int],
+        terms: list[RigTerms],
+        scenes: Sequence[Scene],
+        poses: Sequence[Pose],
+        rngs: Sequence[NoiseSource],
+    ) -> None:
+        """Captures ``rows`` of :meth:`acquire_each`, each with its own terms: one call."""
+        models: dict[int, int] = {}
+        model = np.empty(len(rows), dtype=np.int64)
+        unique: list[RigTerms] = []
+        for i, t in enumerate(terms):
+            key = id(t)
+            if key not in models:
+                models[key] = len(unique)
+                unique.append(t)
+            model[i] = models[key]
+        arrays = [self._scene_arrays(scenes[b]) for b in rows]
+        offsets = np.zeros(len(rows) + 1, dtype=np.int64)
+        np.cumsum([len(r) for _, r in arrays], out=offsets[1:])
+        wx = np.concatenate([xy[0] for xy, _ in arrays])
+        wy = np.concatenate([xy[1] for xy, _ in arrays])
+        radii = np.concatenate([r for _, r in arrays])
+        pose = np.array(
+            [(p.x, p.y, math.cos(p.heading), math.sin(p.heading)) for p in (poses[b] for b in rows)]
+        ).reshape(len(rows), 4)
+        # Each capture's own rig decides whether it is noisy, as in acquire_batch.
+        noisy = np.array(
+            [rngs[b] is not None and t.sigma > 0 for b, t in zip(rows, terms, strict=True)]
+        )
+        keys = np.array([capture_key(rngs[b]) for b in rows], dtype=np.uint64)
+        part = np.empty((len(rows), samples.size))
+        pool, pool_rows = self._backgrounds(unique)
+        outside = kernels.first_order_mixed(
+            part,
+            samples,
+            offsets,
+            wx,
+            wy,
+            radii,
+            pose,
+            model,
+            self._px,
+            self._py,
+            np.array([t.ka for t in unique]),
+            np.array([t.wavelength for t in unique]),
+            np.stack([t.channel_amp for t in unique]),
+            np.array([t.attenuation for t in unique]),
+            np.array([t.c for t in unique]),
+            self.table,
+            self._rate,
+            self.oversample,
+            pool,
+            pool_rows,
+            noisy,
+            keys,
+            _normal_table(),
+            np.array([t.sigma for t in unique]),
+            self._lo,
+            self._hi,
+            self.rig.n_samples,
+            self._specular,
+            np.stack([t.band for t in unique]),
+            self._warmup,
+            self._noise_top(samples),
+        )
+        if outside:
+            size = self.n * self.n * self.rig.n_samples
+            raise ValueError(
+                f"samples must be flat indices in [0, {size}) of a capture; "
+                f"{outside // len(rows)} of them are not"
+            )
+        out[rows] = part
 
     def _first_order_batch(
         self,

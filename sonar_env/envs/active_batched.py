@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+import os
+from typing import Any, Literal, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -38,23 +39,62 @@ class _Capture(NamedTuple):
     noise: NoiseSource
 
 
+#: The fewest sub-envs a shard of ``workers="auto"`` holds: a smaller batch's step is too
+#: short for a second process or thread to pay for itself.
+MIN_SHARD = 32
+
+
+def auto_workers(num_envs: int) -> int:
+    """The shards ``make_batched(workers="auto")`` makes: one per core left idle, or 1.
+
+    Measured on the shared 2-core machine (issue 25, docs/benchmarks.md): two processes of
+    64 ran 1.4x to 1.8x one batched env when the cores were idle, and 0.8x when other jobs
+    held them (threads 0.9x); so the batch is sharded only over cores the load average
+    leaves free, in shards of ``MIN_SHARD`` sub-envs at least. Results are the same in
+    every form, bit for bit.
+    """
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    free = (cores or 1) - os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    workers = min(round(free), int(num_envs) // MIN_SHARD)
+    return workers if workers >= 2 else 1
+
+
 def make_batched(
-    num_envs: int, *, workers: int = 1, context: str | None = None, **kwargs: Any
+    num_envs: int,
+    *,
+    workers: int | Literal["auto"] = "auto",
+    shards: Literal["process", "thread"] = "process",
+    context: str | None = None,
+    **kwargs: Any,
 ) -> VectorEnv:
     """The registered ``vector_entry_point`` of v1: the batched env, in-process or sharded.
 
     Args:
         num_envs: Number of sub-envs.
-        workers: Processes to spread them over, this one included (1: in this process).
+        workers: Shards, this process's included (1: the in-process batched env);
+            ``"auto"`` (default): :func:`auto_workers`, the faster form on this machine now.
+        shards: Where the shards run: worker processes
+            (:class:`~sonar_env.envs.sharded.ShardedVectorEnv`) or threads of this one
+            (:class:`~sonar_env.envs.threaded.ThreadedVectorEnv`, the GIL released in the
+            compiled kernels).
         context: The multiprocessing start method of the workers (None: the platform's).
         **kwargs: Keywords of :class:`BatchedActiveMappingEnv`.
     """
     from sonar_env.envs.sharded import ShardedVectorEnv
+    from sonar_env.envs.threaded import ThreadedVectorEnv
 
-    if int(workers) != workers or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if workers == "auto":
+        workers = auto_workers(num_envs)
+    if isinstance(workers, str) or int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be a positive integer or 'auto', got {workers!r}")
+    if shards not in ("process", "thread"):
+        raise ValueError(f"shards must be 'process' or 'thread', got {shards!r}")
     if workers == 1:
         return BatchedActiveMappingEnv(num_envs, **kwargs)
+    if shards == "thread":
+        return ThreadedVectorEnv(
+            num_envs, workers=int(workers), batched=BatchedActiveMappingEnv, **kwargs
+        )
     return ShardedVectorEnv(
         num_envs, workers=int(workers), context=context, batched=BatchedActiveMappingEnv, **kwargs
     )
@@ -391,8 +431,8 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
 
     def _detect(self, captures: list[_Capture]) -> list[NDArray[np.float64]]:
         """Simulate, solve and locate the captures: each one's detections (bar frame)."""
-        # One acquire_batch per simulator: every sub-env shares the nominal one unless it
-        # draws its own rig and air (domain randomisation).
+        # One acquire_batch: every sub-env shares the nominal simulator unless it draws its
+        # own rig and air (domain randomisation).
         groups: dict[int, list[int]] = {}
         for j, c in enumerate(captures):
             groups.setdefault(id(c.simulator), []).append(j)
@@ -405,15 +445,17 @@ class BatchedActiveMappingEnv(VectorEnv[dict[str, NDArray[Any]], NDArray[Any], N
                 self._samples,
             )
         else:
-            size = len(self._samples)  # type: ignore[arg-type]
-            x = np.empty((len(captures), size), dtype=np.float64)
-            for members in groups.values():
-                x[members] = captures[members[0]].simulator.acquire_batch(
-                    [captures[j].scene for j in members],
-                    [captures[j].pose for j in members],
-                    [captures[j].noise for j in members],
-                    self._samples,
-                )
+            # Domain randomisation: a simulator per sub-env, its captures mixed in one
+            # compiled call by the batch's nominal simulator (whose pool of backgrounds
+            # outlives the episodes).
+            lead = self.envs[0].nominal_simulator or captures[0].simulator
+            x = lead.acquire_each(
+                [c.simulator for c in captures],
+                [c.scene for c in captures],
+                [c.pose for c in captures],
+                [c.noise for c in captures],
+                self._samples,
+            )
         rec = self._solve(self._measure.from_samples(x).T)
         supports = rec.support if isinstance(rec.support, list) else [rec.support]
         return [self._roi_centers[np.sort(np.asarray(sp, dtype=np.int64))] for sp in supports]

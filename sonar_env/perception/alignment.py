@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -166,6 +167,16 @@ class PointAlignmentConfig:
         )
 
 
+_DEFAULT = PointAlignmentConfig()
+
+
+@lru_cache(maxsize=512)
+def _widened(config: PointAlignmentConfig, moves: int) -> PointAlignmentConfig:
+    # A frozen config and a move count give one widened config: built once, not per
+    # reading (a dataclass replace per sub-env and step, issue 25).
+    return config.widened(moves)
+
+
 def align_points(
     pose: Pose,
     detections: NDArray[np.float64],
@@ -186,7 +197,7 @@ def align_points(
         The corrected pose; ``pose`` itself (the same object) when too few detections pair
         with a point.
     """
-    c = (config or PointAlignmentConfig()).widened(moves)
+    c = _widened(config or _DEFAULT, moves)
     d = np.ascontiguousarray(detections, dtype=np.float64).reshape(-1, 2)
     q = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
     if len(d) == 0 or len(q) == 0:

@@ -105,18 +105,28 @@ class SonarSensor:
         if background is not None:
             self.background = np.array(background, dtype=float).reshape(-1)
             self.background.setflags(write=False)
-        self.gate: NDArray[np.bool_] | None = None
-        H: SensingMatrix | NDArray[Any] = sensing_matrix
-        if range_gate:
-            peak = np.abs(sensing_matrix.H).max(axis=1)
-            self.gate = peak > gate_level * peak.max()
-            H = np.ascontiguousarray(sensing_matrix.H[self.gate])
-        self._dtype: type[np.generic] | None = None
-        if single_precision:
-            matrix = H.H if isinstance(H, SensingMatrix) else H
-            self._dtype = np.complex64 if np.iscomplexobj(matrix) else np.float32
-            H = np.ascontiguousarray(matrix, dtype=self._dtype)
-        self._solve = make_solver(H, solver, solver_options or {})
+        # The gate and the solver depend on H and these settings alone: sensors of one H
+        # (the sub-envs of a batched env, 64 of them) share one solver, whose Gram matrix
+        # and column blocks took 0.3 s each to build (issue 25).
+        key = (
+            id(sensing_matrix),
+            range_gate,
+            gate_level,
+            single_precision,
+            solver,
+            repr(sorted((solver_options or {}).items())),
+        )
+        hit = _SOLVERS.get(key)
+        if hit is None or hit[0] is not sensing_matrix:
+            if len(_SOLVERS) >= 8:
+                _SOLVERS.clear()
+            hit = _SOLVERS[key] = (
+                sensing_matrix,
+                *_gated_solver(
+                    sensing_matrix, solver, solver_options, range_gate, gate_level, single_precision
+                ),
+            )
+        _, self.gate, self._dtype, self._solve = hit
         # Background, transform, gate and cast as one precomputed step (bit-identical to
         # doing them in turn): for a baseband H only the gated third of the capture is read.
         self._measure = sensing_matrix.gated_transform(self.gate, self.background, self._dtype)
@@ -215,6 +225,34 @@ class SonarSensor:
             return mask
         peak = float(flat.max(initial=0.0))
         return flat >= self.threshold * peak if peak > 0 else np.zeros(flat.shape, dtype=bool)
+
+
+#: SonarSensor's gates and solvers by sensing matrix and settings (the matrix is held, so
+#: that its id is not reused while its entry lives).
+_SOLVERS: dict[tuple[Any, ...], tuple[Any, ...]] = {}
+
+
+def _gated_solver(
+    sensing_matrix: SensingMatrix,
+    solver: SolverName,
+    solver_options: dict[str, Any] | None,
+    range_gate: bool,
+    gate_level: float,
+    single_precision: bool,
+) -> tuple[NDArray[np.bool_] | None, type[np.generic] | None, Any]:
+    """The range gate, the solve dtype and the solve function of a :class:`SonarSensor`."""
+    gate: NDArray[np.bool_] | None = None
+    H: SensingMatrix | NDArray[Any] = sensing_matrix
+    if range_gate:
+        peak = np.abs(sensing_matrix.H).max(axis=1)
+        gate = peak > gate_level * peak.max()
+        H = np.ascontiguousarray(sensing_matrix.H[gate])
+    dtype: type[np.generic] | None = None
+    if single_precision:
+        matrix = H.H if isinstance(H, SensingMatrix) else H
+        dtype = np.complex64 if np.iscomplexobj(matrix) else np.float32
+        H = np.ascontiguousarray(matrix, dtype=dtype)
+    return gate, dtype, make_solver(H, solver, solver_options or {})
 
 
 def make_solver(

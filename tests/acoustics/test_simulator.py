@@ -13,7 +13,7 @@ from sonar_env.acoustics import (
     two_way_pulse,
 )
 from sonar_env.geometry import Pose
-from sonar_env.scene import Scene
+from sonar_env.scene import Cylinder, Scene, Wall
 
 A = 0.0125  # the paper's pole radius
 
@@ -338,3 +338,32 @@ def test_the_cached_pulse_table_is_the_computed_one_for_every_rig_of_that_shape(
     other = Rig.paper(quality_factor=4.0)
     assert np.array_equal(cached_pulse_table(other), pulse_table(other))
     assert not np.array_equal(cached_pulse_table(other), first)
+
+
+def test_captures_mixed_across_simulators_equal_each_simulators_own():
+    from dataclasses import replace
+
+    base = EchoSimulator()
+    rng = np.random.default_rng(0)
+    sims, scenes, poses, keys = [], [], [], []
+    for b in range(6):
+        rig = replace(
+            Rig.paper(),
+            tx_gain_db=tuple(rng.uniform(-1, 1, 4).tolist()),
+            noise_lsb=float(rng.uniform(2, 4)),
+        )
+        # Two captures share a simulator; one has walls (its own simulator's path).
+        sim = sims[-1] if b == 3 else EchoSimulator(rig, Medium(temperature_c=15 + b))
+        sims.append(sim)
+        walls = (Wall((0.4, -0.3), (0.4, 0.3)),) if b == 5 else ()
+        scenes.append(Scene((Cylinder(0.5 + 0.05 * b, 0.02 * b, A),), walls=walls))
+        poses.append(Pose(0.0, 0.01 * b, 0.02 * b))
+        keys.append(int(rng.integers(1, 2**62)))
+    gate = np.arange(0, 4 * 4 * Rig.paper().n_samples, 3)
+    gate.setflags(write=False)
+    mixed = base.acquire_each(sims, scenes, poses, keys, gate)
+    for b in range(6):
+        own = sims[b].acquire_batch([scenes[b]], [poses[b]], [keys[b]], gate)[0]
+        assert np.array_equal(mixed[b], own), b
+    # A second call reuses the pool's rows and gives the same captures.
+    assert np.array_equal(base.acquire_each(sims, scenes, poses, keys, gate), mixed)

@@ -107,3 +107,15 @@ def test_reading_only_the_gate_gives_the_same_reconstruction():
         assert np.array_equal(gated.image, whole.image)
         assert np.array_equal(gated.detected, whole.detected)
         assert np.array_equal(gated.reconstruction.coef, whole.reconstruction.coef)
+
+
+def test_sensors_of_one_sensing_matrix_share_their_solver_and_read_alike():
+    scene = Scene([(0.6, 0.03)])
+    a, b = _sensor(scene), _sensor(scene)
+    assert a.solve is b.solve  # built once: its Gram matrix is the costly part
+    assert np.array_equal(a.gate, b.gate)
+    ra = a.read(Pose(), np.random.default_rng(4))
+    rb = b.read(Pose(), np.random.default_rng(4))
+    assert np.array_equal(ra.detected, rb.detected)
+    other = SonarSensor(a.backend, a.sensing_matrix, "omp", {"max_atoms": 3})
+    assert other.solve is not a.solve
