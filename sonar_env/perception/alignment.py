@@ -256,29 +256,58 @@ def _coarse(
     inv = 1.0 / (2.0 * sigma * sigma)
     bx, by, bh = px, py, ph
     best = -1e300
+    m = pts.shape[0]
+    side = 2 * nt + 1
+    scores = np.empty(side * side)
+    cand = np.empty(m, dtype=np.int64)
+    # Every translated position is within sqrt(2) wxy of the untranslated one: a point
+    # farther from that than the nearest one is by twice this (and a margin far above
+    # rounding) is nearest to none of them, and is left out of their scans (issue 25).
+    reach = 2.0 * math.sqrt(2.0) * wxy + 1e-9
     for ih in range(-nh, nh + 1):
         dh = ih * sh
         c = math.cos(ph + dh)
         s = math.sin(ph + dh)
+        scores[:] = 0.0
+        for k in range(det.shape[0]):
+            if m == 0:
+                break
+            cx = px + c * det[k, 0] - s * det[k, 1]
+            cy = py + s * det[k, 0] + c * det[k, 1]
+            near = math.inf
+            for j in range(m):
+                near = min(near, math.sqrt((pts[j, 0] - cx) ** 2 + (pts[j, 1] - cy) ** 2))
+            n_cand = 0
+            for j in range(m):
+                if math.sqrt((pts[j, 0] - cx) ** 2 + (pts[j, 1] - cy) ** 2) <= near + reach:
+                    cand[n_cand] = j
+                    n_cand += 1
+            t = 0
+            for ix in range(-nt, nt + 1):
+                for iy in range(-nt, nt + 1):
+                    dx = ix * sxy
+                    dy = iy * sxy
+                    wx = px + dx + c * det[k, 0] - s * det[k, 1]
+                    wy = py + dy + s * det[k, 0] + c * det[k, 1]
+                    # The best kernel value is the nearest point's: exp is monotone, so
+                    # one exp of the least squared distance, not one per point.
+                    nearest = math.inf
+                    for q in range(n_cand):
+                        j = cand[q]
+                        nearest = min(nearest, (pts[j, 0] - wx) ** 2 + (pts[j, 1] - wy) ** 2)
+                    # Summed over the detections in their order, as a score per pose.
+                    scores[t] += max(0.0, math.exp(-nearest * inv))
+                    t += 1
+        t = 0
         for ix in range(-nt, nt + 1):
             for iy in range(-nt, nt + 1):
                 dx = ix * sxy
                 dy = iy * sxy
-                score = 0.0
-                for k in range(det.shape[0]):
-                    wx = px + dx + c * det[k, 0] - s * det[k, 1]
-                    wy = py + dy + s * det[k, 0] + c * det[k, 1]
-                    # The best kernel value is the nearest point's: exp is monotone, so one
-                    # exp of the least squared distance, not one per point (issue 25).
-                    nearest = math.inf
-                    for j in range(pts.shape[0]):
-                        nearest = min(nearest, (pts[j, 0] - wx) ** 2 + (pts[j, 1] - wy) ** 2)
-                    if pts.shape[0]:
-                        score += max(0.0, math.exp(-nearest * inv))
                 # Unit weight per detection against the prior's log-density.
-                score -= 0.5 * (
+                score = scores[t] - 0.5 * (
                     (dx * dx + dy * dy) / (sigma_xy * sigma_xy) + dh * dh / (sigma_h * sigma_h)
                 )
+                t += 1
                 if score > best:
                     best = score
                     bx, by, bh = px + dx, py + dy, ph + dh
