@@ -39,19 +39,20 @@ class _Capture(NamedTuple):
     noise: NoiseSource
 
 
-#: The fewest sub-envs a shard of ``workers="auto"`` holds: a smaller batch's step is too
-#: short for a second process or thread to pay for itself.
-MIN_SHARD = 32
+#: The fewest sub-envs a shard of ``workers="auto"`` holds: with shards of 32, two
+#: processes ran 0.88x one batched env of 64 even on a nearly idle machine (issue 25).
+MIN_SHARD = 64
 
 
 def auto_workers(num_envs: int) -> int:
     """The shards ``make_batched(workers="auto")`` makes: one per core left idle, or 1.
 
-    Measured on the shared 2-core machine (issue 25, docs/benchmarks.md): two processes of
-    64 ran 1.4x to 1.8x one batched env when the cores were idle, and 0.8x when other jobs
-    held them (threads 0.9x); so the batch is sharded only over cores the load average
-    leaves free, in shards of ``MIN_SHARD`` sub-envs at least. Results are the same in
-    every form, bit for bit.
+    Measured on the shared 2-core machine (issue 25, docs/benchmarks.md): with other jobs
+    on the cores, two processes ran 0.79x one batched env of 64 and two threads 0.91x;
+    nearly idle, 0.88x and 0.94x at 64 sub-envs and 1.02x and 0.97x at 128 (earlier idle
+    hours: 1.4x to 1.8x at 128). So the batch is sharded over processes only onto cores
+    the load average leaves free, in shards of ``MIN_SHARD`` sub-envs at least. Results
+    are the same in every form, bit for bit.
     """
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     free = (cores or 1) - os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0

@@ -56,7 +56,7 @@ def test_auto_shards_only_onto_idle_cores(monkeypatch):
     monkeypatch.setattr(active_batched.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     monkeypatch.setattr(active_batched.os, "sched_getaffinity", lambda _: {0, 1})
     assert active_batched.auto_workers(128) == 2
-    assert active_batched.auto_workers(40) == 1  # a shard of 20 would not pay
+    assert active_batched.auto_workers(100) == 1  # shards of 50 would not pay
     env = make_batched(3, task="cluster")
     assert isinstance(env, BatchedActiveMappingEnv)
     env.close()
