@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from sonar_env.envs import ENV_ID_V1
+from sonar_env.envs import ENV_IDS, VERSIONS
 
 
 def _info_list(info: dict[str, Any], n: int, rows: list[int] | None = None) -> list[dict[str, Any]]:
@@ -274,8 +274,8 @@ def make_vec_env(
     kwargs = dict(env_kwargs)
     if workers != 1:
         kwargs["workers"] = workers
-    if env_id == ENV_ID_V1:
-        # v1's batched env resets ended episodes inside the step, as SB3 wants: one
+    if env_id in {ENV_IDS[v] for v in VERSIONS}:
+        # The batched env (v1 and later) resets ended episodes inside the step, as SB3 wants: one
         # batched step per SB3 step instead of a step and a masked reset.
         kwargs.setdefault("autoreset_mode", AutoresetMode.SAME_STEP)
     venv = gym.make_vec(

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -166,6 +167,16 @@ class PointAlignmentConfig:
         )
 
 
+_DEFAULT = PointAlignmentConfig()
+
+
+@lru_cache(maxsize=512)
+def _widened(config: PointAlignmentConfig, moves: int) -> PointAlignmentConfig:
+    # A frozen config and a move count give one widened config: built once, not per
+    # reading (a dataclass replace per sub-env and step, issue 25).
+    return config.widened(moves)
+
+
 def align_points(
     pose: Pose,
     detections: NDArray[np.float64],
@@ -186,7 +197,7 @@ def align_points(
         The corrected pose; ``pose`` itself (the same object) when too few detections pair
         with a point.
     """
-    c = (config or PointAlignmentConfig()).widened(moves)
+    c = _widened(config or _DEFAULT, moves)
     d = np.ascontiguousarray(detections, dtype=np.float64).reshape(-1, 2)
     q = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
     if len(d) == 0 or len(q) == 0:
@@ -245,27 +256,58 @@ def _coarse(
     inv = 1.0 / (2.0 * sigma * sigma)
     bx, by, bh = px, py, ph
     best = -1e300
+    m = pts.shape[0]
+    side = 2 * nt + 1
+    scores = np.empty(side * side)
+    cand = np.empty(m, dtype=np.int64)
+    # Every translated position is within sqrt(2) wxy of the untranslated one: a point
+    # farther from that than the nearest one is by twice this (and a margin far above
+    # rounding) is nearest to none of them, and is left out of their scans (issue 25).
+    reach = 2.0 * math.sqrt(2.0) * wxy + 1e-9
     for ih in range(-nh, nh + 1):
         dh = ih * sh
         c = math.cos(ph + dh)
         s = math.sin(ph + dh)
+        scores[:] = 0.0
+        for k in range(det.shape[0]):
+            if m == 0:
+                break
+            cx = px + c * det[k, 0] - s * det[k, 1]
+            cy = py + s * det[k, 0] + c * det[k, 1]
+            near = math.inf
+            for j in range(m):
+                near = min(near, math.sqrt((pts[j, 0] - cx) ** 2 + (pts[j, 1] - cy) ** 2))
+            n_cand = 0
+            for j in range(m):
+                if math.sqrt((pts[j, 0] - cx) ** 2 + (pts[j, 1] - cy) ** 2) <= near + reach:
+                    cand[n_cand] = j
+                    n_cand += 1
+            t = 0
+            for ix in range(-nt, nt + 1):
+                for iy in range(-nt, nt + 1):
+                    dx = ix * sxy
+                    dy = iy * sxy
+                    wx = px + dx + c * det[k, 0] - s * det[k, 1]
+                    wy = py + dy + s * det[k, 0] + c * det[k, 1]
+                    # The best kernel value is the nearest point's: exp is monotone, so
+                    # one exp of the least squared distance, not one per point.
+                    nearest = math.inf
+                    for q in range(n_cand):
+                        j = cand[q]
+                        nearest = min(nearest, (pts[j, 0] - wx) ** 2 + (pts[j, 1] - wy) ** 2)
+                    # Summed over the detections in their order, as a score per pose.
+                    scores[t] += max(0.0, math.exp(-nearest * inv))
+                    t += 1
+        t = 0
         for ix in range(-nt, nt + 1):
             for iy in range(-nt, nt + 1):
                 dx = ix * sxy
                 dy = iy * sxy
-                score = 0.0
-                for k in range(det.shape[0]):
-                    wx = px + dx + c * det[k, 0] - s * det[k, 1]
-                    wy = py + dy + s * det[k, 0] + c * det[k, 1]
-                    m = 0.0
-                    for j in range(pts.shape[0]):
-                        v = math.exp(-((pts[j, 0] - wx) ** 2 + (pts[j, 1] - wy) ** 2) * inv)
-                        m = max(m, v)
-                    score += m
                 # Unit weight per detection against the prior's log-density.
-                score -= 0.5 * (
+                score = scores[t] - 0.5 * (
                     (dx * dx + dy * dy) / (sigma_xy * sigma_xy) + dh * dh / (sigma_h * sigma_h)
                 )
+                t += 1
                 if score > best:
                     best = score
                     bx, by, bh = px + dx, py + dy, ph + dh
