@@ -281,7 +281,8 @@ def plot_strip(
     from sonar_env.envs.rendering import draw_axes
     from sonar_env.robot import Command
 
-    pol = load_policy(policy, task=task, trusted=trusted)
+    version = (env_id or ENV_ID_V1).rsplit("-", 1)[-1]  # "sonar_env/SonarMapping-v2" -> "v2"
+    pol = load_policy(policy, task=task, trusted=trusted, version=version)
     env = gym.make(env_id or ENV_ID_V1, task=task, split="test")
     obs, info = env.reset(seed=seed)
     u: Any = env.unwrapped

@@ -32,10 +32,18 @@ V0_PPO = POLICY_DIR / f"ppo_sonar{CONFIG_SUFFIX}"
 POLICY_NAMES = (*BASELINES_V1, "openloop", "ppo", "ppo_infogain")
 
 
-def shipped_model(name: str, task: str | None) -> Path:
-    """The shipped policy config (``.policy.json``) of ``"ppo"`` or ``"ppo_infogain"``."""
+def shipped_model(name: str, task: str | None, version: str = "v1") -> Path:
+    """The shipped policy config (``.policy.json``) of ``"ppo"`` or ``"ppo_infogain"``.
+
+    A policy trained on a later version's task (``ppo_v2_cluster``) is that version's; a
+    version without its own falls back to v1's (``ppo_cluster``), whose files and actions
+    are those the v1 numbers were published with.
+    """
     if name == "ppo" and task is None:
         return V0_PPO
+    own = POLICY_DIR / f"{name}_{version}_{task or 'cluster'}{CONFIG_SUFFIX}"
+    if version != "v1" and own.exists():
+        return own
     return POLICY_DIR / f"{name}_{task or 'cluster'}{CONFIG_SUFFIX}"
 
 
@@ -83,7 +91,11 @@ def openloop_plan(task: str) -> list[int]:
 
 
 def load_policy(
-    name_or_path: str | Path, task: str | None = None, seed: int = 0, trusted: bool = False
+    name_or_path: str | Path,
+    task: str | None = None,
+    seed: int = 0,
+    trusted: bool = False,
+    version: str = "v1",
 ) -> Any:
     """A policy with SB3's ``predict``, by name or by the path of a saved model.
 
@@ -97,6 +109,8 @@ def load_policy(
         seed: Seed of the random baseline.
         trusted: Allow an SB3 ``.zip``: loading one unpickles it, which runs any code a
             crafted file holds (the command line's ``--trust-policy``).
+        version: The SonarMapping version the shipped ``ppo``/``ppo_infogain`` is for (a
+            version's own policy where one is shipped, else v1's: :func:`shipped_model`).
 
     Returns:
         The policy (a baseline of :mod:`agents.baselines`, an SB3 policy, or with
@@ -117,7 +131,7 @@ def load_policy(
             raise ValueError("load_policy('openloop') needs task= (cluster, multi or room)")
         return OpenLoopPolicy(openloop_plan(task))
     if name in ("ppo", "ppo_infogain"):
-        path = shipped_model(name, task)
+        path = shipped_model(name, task, version)
         if not path.exists():
             raise ValueError(
                 f"no shipped {name} policy for task {task!r} ({path} is missing): train one "

@@ -177,7 +177,7 @@ def run_episodes(
             )
         expert = make_expert(version)
     else:
-        pol = load_policy(policy, task=task, trusted=trusted)
+        pol = load_policy(policy, task=task, trusted=trusted, version=version)
         if hasattr(pol, "policy") or hasattr(pol, "features_extractor"):
             # an SB3 model or policy: one small forward pass per step
             import torch

@@ -32,13 +32,15 @@ from agents.sb3.models import load_model
 from sonar_env.errors import SonarEnvError
 
 V0, V1 = "sonar_env/SonarMapping-v0", "sonar_env/SonarMapping-v1"
-#: Every shipped policy: (name, task) for load_policy, the env it acts in, the zip it was.
+V2 = "sonar_env/SonarMapping-v2"
+#: Every shipped policy: (name, task, version) for load_policy, the env it acts in, the zip.
 SHIPPED = [
-    ("ppo", None, V0, {}, "ppo_sonar"),
-    ("ppo", "cluster", V1, {"task": "cluster"}, "ppo_cluster"),
-    ("ppo_infogain", "cluster", V1, {"task": "cluster"}, "ppo_infogain_cluster"),
-    ("ppo", "multi", V1, {"task": "multi"}, "ppo_multi"),
-    ("ppo", "room", V1, {"task": "room"}, "ppo_room"),
+    ("ppo", None, "v1", V0, {}, "ppo_sonar"),
+    ("ppo", "cluster", "v1", V1, {"task": "cluster"}, "ppo_cluster"),
+    ("ppo_infogain", "cluster", "v1", V1, {"task": "cluster"}, "ppo_infogain_cluster"),
+    ("ppo", "multi", "v1", V1, {"task": "multi"}, "ppo_multi"),
+    ("ppo", "room", "v1", V1, {"task": "room"}, "ppo_room"),
+    ("ppo", "cluster", "v2", V2, {"task": "cluster"}, "ppo_v2_cluster"),
 ]
 
 
@@ -65,14 +67,14 @@ def _logits(policy: Any, batch: dict[str, np.ndarray]) -> torch.Tensor:
         return policy.get_distribution(obs).distribution.logits
 
 
-@pytest.mark.parametrize(("name", "task", "env_id", "kwargs", "stem"), SHIPPED)
+@pytest.mark.parametrize(("name", "task", "version", "env_id", "kwargs", "stem"), SHIPPED)
 def test_shipped_policy_acts_as_its_zip(
-    name: str, task: str | None, env_id: str, kwargs: dict[str, Any], stem: str
+    name: str, task: str | None, version: str, env_id: str, kwargs: dict[str, Any], stem: str
 ) -> None:
     zip_path = POLICY_DIR / f"{stem}.zip"
     assert zip_path.exists(), "the zip each policy was converted from stays in the repository"
-    assert shipped_model(name, task) == POLICY_DIR / f"{stem}.policy.json"
-    safe = load_policy(name, task=task)
+    assert shipped_model(name, task, version) == POLICY_DIR / f"{stem}.policy.json"
+    safe = load_policy(name, task=task, version=version)
     reference = load_model(zip_path).policy
     assert type(safe) is type(reference)
     assert safe.observation_space == reference.observation_space
@@ -204,3 +206,13 @@ def test_space_json_round_trip_keeps_dict_order() -> None:
     back = space_from_json(json.loads(json.dumps(space_to_json(space))), Path("x"))
     assert back == space
     assert isinstance(back, gym.spaces.Dict) and list(back.spaces) == ["b", "a"]
+
+
+def test_a_version_without_its_own_policy_plays_v1s() -> None:
+    """v2 ships its own cluster policy; its other tasks, and v1 always, play v1's files."""
+    assert shipped_model("ppo", "cluster", "v2").name == "ppo_v2_cluster.policy.json"
+    assert shipped_model("ppo", "cluster").name == "ppo_cluster.policy.json"
+    assert shipped_model("ppo", "multi", "v2").name == "ppo_multi.policy.json"
+    assert shipped_model("ppo_infogain", "cluster", "v2").name == (
+        "ppo_infogain_cluster.policy.json"
+    )
