@@ -37,14 +37,20 @@ def shipped_model(name: str, task: str | None, version: str = "v1") -> Path:
 
     A policy trained on a later version's task (``ppo_v2_cluster``) is that version's; a
     version without its own falls back to v1's (``ppo_cluster``), whose files and actions
-    are those the v1 numbers were published with.
+    are those the v1 numbers were published with. ``ppo_infogain`` of a task without its
+    own is the cluster one.
     """
     if name == "ppo" and task is None:
         return V0_PPO
     own = POLICY_DIR / f"{name}_{version}_{task or 'cluster'}{CONFIG_SUFFIX}"
     if version != "v1" and own.exists():
         return own
-    return POLICY_DIR / f"{name}_{task or 'cluster'}{CONFIG_SUFFIX}"
+    path = POLICY_DIR / f"{name}_{task or 'cluster'}{CONFIG_SUFFIX}"
+    if name == "ppo_infogain" and not path.exists():
+        # Only cluster has an infogain policy of its own: the other tasks play it, as the
+        # shipped ppo of multi and room is the cluster policy (docs/agents.md, Training).
+        return POLICY_DIR / f"{name}_cluster{CONFIG_SUFFIX}"
+    return path
 
 
 def load_model_file(path: Path, trusted: bool = False) -> Any:

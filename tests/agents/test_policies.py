@@ -216,3 +216,6 @@ def test_a_version_without_its_own_policy_plays_v1s() -> None:
     assert shipped_model("ppo_infogain", "cluster", "v2").name == (
         "ppo_infogain_cluster.policy.json"
     )
+    # Only cluster has an infogain policy: the other tasks play it (as ppo's multi and room
+    # files are the cluster policy).
+    assert shipped_model("ppo_infogain", "room", "v2").name == "ppo_infogain_cluster.policy.json"
