@@ -12,12 +12,43 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sonar_env.robot import Command
+
+
+def play_rows(
+    venv: Any, plans: Sequence[Sequence[int]]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Play ``plans[i]`` open loop in row ``i`` of a freshly reset batched env, then STOP.
+
+    Args:
+        venv: The batched env (one row per plan), just reset.
+        plans: One action sequence per row (STOP is appended).
+
+    Returns:
+        Per row, at the end of its episode: exact map, shadowed poles resolved, shadowed
+        poles at the start.
+    """
+    rows = len(plans)
+    ended = np.zeros(rows, dtype=bool)
+    exact, res, sh = np.zeros(rows), np.zeros(rows), np.zeros(rows)
+    for t in range(max(len(p) for p in plans) + 1):
+        actions = np.array([p[t] if t < len(p) else int(Command.STOP) for p in plans])
+        _, _, term, trunc, info = venv.step(actions)
+        now = (term | trunc) & ~ended
+        exact[now] = info["exact_map"][now]
+        res[now] = info["shadowed_resolved"][now]
+        sh[now] = info["shadowed_at_start"][now]
+        ended |= now
+        if ended.all():
+            break
+    return exact, res, sh
 
 
 def plan_scores(
@@ -40,20 +71,7 @@ def plan_scores(
     try:
         for plan in plans:
             venv.reset(seed=seed)
-            ended = np.zeros(episodes, dtype=bool)
-            exact = np.zeros(episodes)
-            res = np.zeros(episodes)
-            sh = np.zeros(episodes)
-            for t in range(len(plan) + 1):
-                a = plan[t] if t < len(plan) else int(Command.STOP)
-                _, _, term, trunc, info = venv.step(np.full(episodes, a))
-                now = (term | trunc) & ~ended
-                exact[now] = info["exact_map"][now]
-                res[now] = info["shadowed_resolved"][now]
-                sh[now] = info["shadowed_at_start"][now]
-                ended |= now
-                if ended.all():
-                    break
+            exact, res, sh = play_rows(venv, [plan] * episodes)
             out.append((float(exact.mean()), float(res.sum() / max(sh.sum(), 1))))
     finally:
         venv.close()

@@ -160,8 +160,8 @@ def score_plans(
     """
     import gymnasium as gym
 
+    from agents.openloop import play_rows
     from sonar_env.envs import ENV_IDS, register_envs
-    from sonar_env.robot import Command
 
     register_envs()
     e = len(seeds)
@@ -185,20 +185,7 @@ def score_plans(
                 batch.append(batch[-1])
             # The batched env takes one seed per row (Gymnasium's VectorEnv types an int).
             venv.reset(seed=[int(s) for _ in batch for s in seeds])  # type: ignore[arg-type]
-            ended = np.zeros(rows, dtype=bool)
-            exact, res, sh = np.zeros(rows), np.zeros(rows), np.zeros(rows)
-            for t in range(max(len(p) for p in batch) + 1):
-                actions = np.array(
-                    [p[t] if t < len(p) else int(Command.STOP) for p in batch for _ in seeds]
-                )
-                _, _, term, trunc, info = venv.step(actions)
-                now = (term | trunc) & ~ended
-                exact[now] = info["exact_map"][now]
-                res[now] = info["shadowed_resolved"][now]
-                sh[now] = info["shadowed_at_start"][now]
-                ended |= now
-                if ended.all():
-                    break
+            exact, res, sh = play_rows(venv, [p for p in batch for _ in seeds])
             for j, i in enumerate(chunk):
                 rs = slice(j * e, (j + 1) * e)
                 scores[i] = (float(exact[rs].mean()), float(res[rs].sum() / max(sh[rs].sum(), 1)))
