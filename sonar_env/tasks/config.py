@@ -10,7 +10,7 @@ distribution (more poles, other radii, other layouts), not only in seeds.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from recon import RoiGrid
@@ -374,6 +374,18 @@ def _task_v2(
     }
 
 
+#: v2's multi layout (train split): two clusters and a clutter pole in one sector ahead.
+_V2_MULTI = LayoutConfig(
+    "multi",
+    n_clusters=(2, 2),
+    poles_per_cluster=(2, 3),
+    cluster_bearing_deg=60.0,
+    sector_clusters="all",
+    clutter=(0, 1),
+    clutter_range=(0.45, 0.75),
+    clutter_bearing_deg=60.0,
+)
+
 #: ``expert_moves``: the planner's mean moves on the test split at its own noise (40
 #: episodes, seed 123, ``sonar-env task-check``), which ``max_steps`` must exceed 1.5x.
 #: The task families of SonarMapping-v2 (issue 22): every task a benchmark the privileged
@@ -403,28 +415,9 @@ TASKS_V2: dict[str, dict[str, TaskConfig]] = {
         "multi",
         WorldGrid(2.5, 2.5, 0.025),
         40,
-        LayoutConfig(
-            "multi",
-            n_clusters=(2, 2),
-            poles_per_cluster=(2, 3),
-            cluster_bearing_deg=60.0,
-            sector_clusters="all",
-            clutter=(0, 1),
-            clutter_range=(0.45, 0.75),
-            clutter_bearing_deg=60.0,
-        ),
-        LayoutConfig(
-            "multi",
-            n_clusters=(2, 2),
-            poles_per_cluster=(2, 3),
-            cluster_bearing_deg=60.0,
-            sector_clusters="all",
-            clutter=(0, 1),
-            clutter_range=(0.45, 0.75),
-            clutter_bearing_deg=60.0,
-            pole_radius=(0.010, 0.016),
-            clutter_radius=(0.010, 0.016),
-        ),
+        _V2_MULTI,
+        # The test split: the same sectors, poles and clutter of other radii.
+        replace(_V2_MULTI, pole_radius=(0.010, 0.016), clutter_radius=(0.010, 0.016)),
         expert_moves=9.6,
     ),
     # A small walled room (1.2-1.5 m) with 3-5 poles and one box: v1's rooms of up to 3 m
