@@ -378,6 +378,20 @@ def train(
             "epochs": [{k: round(v, 4) for k, v in e.items()} for e in losses],
             "wall_seconds": round(time.time() - started, 1),
         }
+    if "dagger" in cfg:
+        from agents.dagger import DaggerConfig, dagger, describe
+
+        # Imitation of the privileged planner on the learner's own states, before PPO.
+        dcfg = DaggerConfig.from_table(cfg["dagger"])
+        dagger_started = time.time()
+        history = dagger(model, env, version, env_kwargs, dcfg, seed + 20_000, progress)
+        model.save(out / "dagger_model.zip")  # the imitation alone, before PPO
+        record["dagger"] = {
+            **describe(dcfg),
+            "seed": seed + 20_000,
+            "iterations": history,
+            "wall_seconds": round(time.time() - dagger_started, 1),
+        }
     curve = _curve_callback(float(cfg.get("target_exact_map_rate", 0.8)), 200)
     ppo_started = time.time()
     if timesteps > 0:
