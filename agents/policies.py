@@ -42,9 +42,13 @@ def shipped_model(name: str, task: str | None, version: str = "v1") -> Path:
     """
     if name == "ppo" and task is None:
         return V0_PPO
-    own = POLICY_DIR / f"{name}_{version}_{task or 'cluster'}{CONFIG_SUFFIX}"
-    if version != "v1" and own.exists():
-        return own
+    if version != "v1":
+        own = POLICY_DIR / f"{name}_{version}_{task or 'cluster'}{CONFIG_SUFFIX}"
+        if own.exists():
+            return own
+        cluster = POLICY_DIR / f"{name}_{version}_cluster{CONFIG_SUFFIX}"
+        if name == "ppo_infogain" and cluster.exists():
+            return cluster  # as v1's: a task without an infogain policy plays cluster's
     path = POLICY_DIR / f"{name}_{task or 'cluster'}{CONFIG_SUFFIX}"
     if name == "ppo_infogain" and not path.exists():
         # Only cluster has an infogain policy of its own: the other tasks play it, as the

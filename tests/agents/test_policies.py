@@ -209,13 +209,13 @@ def test_space_json_round_trip_keeps_dict_order() -> None:
 
 
 def test_a_version_without_its_own_policy_plays_v1s() -> None:
-    """v2 ships its own cluster policy; its other tasks, and v1 always, play v1's files."""
-    assert shipped_model("ppo", "cluster", "v2").name == "ppo_v2_cluster.policy.json"
-    assert shipped_model("ppo", "cluster").name == "ppo_cluster.policy.json"
-    assert shipped_model("ppo", "multi", "v2").name == "ppo_multi.policy.json"
-    assert shipped_model("ppo_infogain", "cluster", "v2").name == (
-        "ppo_infogain_cluster.policy.json"
-    )
-    # Only cluster has an infogain policy: the other tasks play it (as ppo's multi and room
-    # files are the cluster policy).
-    assert shipped_model("ppo_infogain", "room", "v2").name == "ppo_infogain_cluster.policy.json"
+    """v2 ships its own ppo per task; v1 always, and v2 where it has none, play v1's files."""
+    for task in ("cluster", "multi", "room"):
+        assert shipped_model("ppo", task, "v2").name == f"ppo_v2_{task}.policy.json"
+        assert shipped_model("ppo", task).name == f"ppo_{task}.policy.json"
+    ig = {t: shipped_model("ppo_infogain", t, "v2").name for t in ("cluster", "multi", "room")}
+    # A task without an infogain policy of its own plays the cluster one, of its version
+    # where there is one (as ppo's multi and room files are v1's cluster policy).
+    assert len(set(ig.values())) == 1
+    assert ig["room"] in ("ppo_infogain_v2_cluster.policy.json", "ppo_infogain_cluster.policy.json")
+    assert shipped_model("ppo_infogain", "room").name == "ppo_infogain_cluster.policy.json"
