@@ -41,6 +41,7 @@ SHIPPED = [
     ("ppo", "multi", "v1", V1, {"task": "multi"}, "ppo_multi"),
     ("ppo", "room", "v1", V1, {"task": "room"}, "ppo_room"),
     ("ppo", "cluster", "v2", V2, {"task": "cluster"}, "ppo_v2_cluster"),
+    ("ppo", "multi", "v2", V2, {"task": "multi"}, "ppo_v2_multi"),
     ("ppo", "room", "v2", V2, {"task": "room"}, "ppo_v2_room"),
 ]
 
@@ -210,11 +211,12 @@ def test_space_json_round_trip_keeps_dict_order() -> None:
 
 
 def test_a_version_without_its_own_policy_plays_v1s() -> None:
-    """v2 ships its own cluster policy; its other tasks, and v1 always, play v1's files."""
+    """v2 ships its own cluster, multi and room policies; v1 always plays v1's files."""
     assert shipped_model("ppo", "cluster", "v2").name == "ppo_v2_cluster.policy.json"
     assert shipped_model("ppo", "room", "v2").name == "ppo_v2_room.policy.json"
     assert shipped_model("ppo", "cluster").name == "ppo_cluster.policy.json"
-    assert shipped_model("ppo", "multi", "v2").name == "ppo_multi.policy.json"
+    assert shipped_model("ppo", "multi", "v2").name == "ppo_v2_multi.policy.json"
+    assert shipped_model("ppo", "multi").name == "ppo_multi.policy.json"
     assert shipped_model("ppo_infogain", "cluster", "v2").name == (
         "ppo_infogain_cluster.policy.json"
     )
