@@ -41,6 +41,8 @@ SHIPPED = [
     ("ppo", "multi", "v1", V1, {"task": "multi"}, "ppo_multi"),
     ("ppo", "room", "v1", V1, {"task": "room"}, "ppo_room"),
     ("ppo", "cluster", "v2", V2, {"task": "cluster"}, "ppo_v2_cluster"),
+    ("ppo", "multi", "v2", V2, {"task": "multi"}, "ppo_v2_multi"),
+    ("ppo", "room", "v2", V2, {"task": "room"}, "ppo_v2_room"),
 ]
 
 
