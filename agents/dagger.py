@@ -102,8 +102,9 @@ def rollout(
     for i, env in enumerate(envs):
         obs[i], _ = env.reset(seed=int(queue.pop(0)))
     while any(o is not None for o in obs):
-        live = [i for i, o in enumerate(obs) if o is not None]
-        batch = {k: np.stack([obs[i][k] for i in live]) for k in obs[live[0]]}  # type: ignore[index]
+        held = {i: o for i, o in enumerate(obs) if o is not None}
+        live = list(held)
+        batch = {k: np.stack([held[i][k] for i in live]) for k in held[live[0]]}
         learner, _ = model.predict(batch, deterministic=True)
         for j, i in enumerate(live):
             env = envs[i]
@@ -201,16 +202,13 @@ def dagger(
             cfg.value_weight,
         )
         last = fits[-1] if fits else {}
-        history.append(
-            {
-                "iteration": it,
-                "beta": beta,
-                **{f"rollout_{k}": None if v is None else round(v, 4) for k, v in stats.items()},
-                "transitions": len(data_act),
-                **{k: round(v, 4) for k, v in last.items()},
-                "wall_seconds": round(time.time() - started, 1),
-            }
-        )
+        record: dict[str, Any] = {"iteration": it, "beta": beta}
+        for k, v in stats.items():
+            record[f"rollout_{k}"] = None if v is None else round(v, 4)
+        record["transitions"] = len(data_act)
+        record.update({k: round(v, 4) for k, v in last.items()})
+        record["wall_seconds"] = round(time.time() - started, 1)
+        history.append(record)
         bar.update(1)
         h = history[-1]
         # One line per round on any stderr: a run of many minutes says where it is.
