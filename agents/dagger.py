@@ -1,6 +1,6 @@
 """DAgger: the policy network imitates the privileged planner on the states it visits itself.
 
-Behaviour cloning (:func:`agents.train.behaviour_clone`) fits the teacher's actions on the
+Behaviour cloning (:func:`agents.cloning.behaviour_clone`) fits the teacher's actions on the
 teacher's own trajectories; a learner that errs once is then in states nobody showed it
 (on v2 it ended in turns in place until the step limit). DAgger (Ross, Gordon and Bagnell,
 2011) rolls out a mixture instead: with probability ``beta`` the teacher's action, else the
@@ -169,7 +169,7 @@ def dagger(
         One record per iteration: beta, the roll-out's stats, the data set's size and the
         refit's loss and accuracy.
     """
-    from agents.train import behaviour_clone
+    from agents.cloning import behaviour_clone
     from sonar_env.progress import progress_bar
 
     rng = np.random.default_rng(seed)

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.cloning import behaviour_clone
 from sonar_env.deprecation import deprecated_aliases
 from sonar_env.envs import NEWEST, env_id
 from sonar_env.progress import progress_bar
@@ -138,58 +139,6 @@ def collect_demonstrations(
     stacked = {k: np.stack([o[k] for o in kept_obs]) for k in kept_obs[0]}
     stats = {"teacher_episodes": len(exact), "teacher_exact_map_rate": float(np.mean(exact))}
     return stacked, np.asarray(kept_act), np.asarray(kept_ret, dtype=np.float32), stats
-
-
-def behaviour_clone(
-    model: Any,
-    obs: dict[str, np.ndarray],
-    actions: np.ndarray,
-    returns: np.ndarray,
-    epochs: int,
-    batch_size: int,
-    seed: int,
-    lr: float = 1e-3,
-    value_weight: float = 0.05,
-) -> list[dict[str, float]]:
-    """Fit the policy to the teacher's actions, and (weakly) the value head to its returns.
-
-    The value term is kept small: the features are shared, and a value loss on returns of
-    several units would otherwise drown the cross-entropy (a first try did: the cloned
-    policy played one action whatever it saw).
-
-    Returns:
-        Per epoch: the mean cross-entropy, value loss and action accuracy.
-    """
-    import torch
-    from stable_baselines3.common.utils import obs_as_tensor
-
-    policy = model.policy
-    optimiser = torch.optim.Adam(policy.parameters(), lr=lr)
-    rng = np.random.default_rng(seed)
-    history = []
-    n = len(actions)
-    for _ in range(epochs):
-        order = rng.permutation(n)
-        ce_sum = v_sum = hits = 0.0
-        for lo in range(0, n, batch_size):
-            idx = order[lo : lo + batch_size]
-            batch = obs_as_tensor({k: v[idx] for k, v in obs.items()}, policy.device)
-            act = torch.as_tensor(actions[idx], device=policy.device)
-            ret = torch.as_tensor(returns[idx], device=policy.device)
-            dist = policy.get_distribution(batch)
-            ce = -dist.log_prob(act).mean()
-            value = policy.predict_values(batch).flatten()
-            vloss = torch.nn.functional.mse_loss(value, ret)
-            loss = ce + value_weight * vloss
-            optimiser.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(policy.parameters(), 0.5)
-            optimiser.step()
-            ce_sum += ce.item() * len(idx)
-            v_sum += vloss.item() * len(idx)
-            hits += float((dist.distribution.probs.argmax(dim=1) == act).sum())
-        history.append({"cross_entropy": ce_sum / n, "value_loss": v_sum / n, "accuracy": hits / n})
-    return history
 
 
 def _curve_callback(target: float, window: int) -> Any:
