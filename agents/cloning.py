@@ -11,6 +11,15 @@ from typing import Any
 import numpy as np
 
 
+def discounted_returns(rewards: list[float], gamma: float) -> list[float]:
+    """Each step's discounted return to the end of its episode, in step order."""
+    ret, out = 0.0, []
+    for r in reversed(rewards):
+        ret = r + gamma * ret
+        out.append(ret)
+    return out[::-1]
+
+
 def behaviour_clone(
     model: Any,
     obs: dict[str, np.ndarray],

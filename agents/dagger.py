@@ -86,6 +86,7 @@ def rollout(
     """
     import gymnasium as gym
 
+    from agents.cloning import discounted_returns
     from agents.expert import make_expert
 
     envs = [gym.make(env_id, **env_kwargs) for _ in range(min(n_envs, len(seeds)))]
@@ -120,11 +121,8 @@ def rollout(
             nxt, r, term, trunc, info = env.step(action)
             traj[i].append((o, teacher, float(r)))  # type: ignore[arg-type]
             if term or trunc:
-                ret, rets = 0.0, []
-                for _, _, rr in reversed(traj[i]):
-                    ret = rr + gamma * ret
-                    rets.append(ret)
-                for (ob, a, _), g in zip(traj[i], reversed(rets), strict=True):
+                rets = discounted_returns([rr for _, _, rr in traj[i]], gamma)
+                for (ob, a, _), g in zip(traj[i], rets, strict=True):
                     out_obs.append(ob)
                     out_act.append(a)
                     out_ret.append(g)

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.cloning import behaviour_clone
+from agents.cloning import behaviour_clone, discounted_returns
 from sonar_env.deprecation import deprecated_aliases
 from sonar_env.envs import NEWEST, env_id
 from sonar_env.progress import progress_bar
@@ -120,12 +120,8 @@ def collect_demonstrations(
                 ({k: v[i] for k, v in obs.items()}, int(actions[i]), float(rewards[i]))
             )
             if dones[i]:
-                ret = 0.0
-                rets = []
-                for _, _, r in reversed(per_env[i]):
-                    ret = r + gamma * ret
-                    rets.append(ret)
-                for (o, a, _), g in zip(per_env[i], reversed(rets), strict=True):
+                rets = discounted_returns([r for _, _, r in per_env[i]], gamma)
+                for (o, a, _), g in zip(per_env[i], rets, strict=True):
                     kept_obs.append(o)
                     kept_act.append(a)
                     kept_ret.append(g)
