@@ -246,13 +246,7 @@ class EchoSimulator:
                 "scenes, poses and rngs must have one entry per capture; "
                 f"got {B}, {len(poses)}, {len(rngs)}"
             )
-        size = self.n * self.n * self.rig.n_samples
-        picked = self._all_samples
-        if samples is not None:
-            # The bounds are checked by the kernel, as it reads (cheaper than min and max).
-            picked = np.ascontiguousarray(samples, dtype=np.int64)
-            if picked.ndim != 1:
-                raise ValueError(f"samples must be flat indices in [0, {size}) of a capture")
+        picked = self._picked(samples)
         out = np.empty((B, picked.size))
         if B == 0:
             pass
@@ -328,12 +322,7 @@ class EchoSimulator:
                 "simulators, scenes, poses and rngs must have one entry per capture; "
                 f"got {len(simulators)}, {B}, {len(poses)}, {len(rngs)}"
             )
-        size = self.n * self.n * self.rig.n_samples
-        picked = self._all_samples
-        if samples is not None:
-            picked = np.ascontiguousarray(samples, dtype=np.int64)
-            if picked.ndim != 1:
-                raise ValueError(f"samples must be flat indices in [0, {size}) of a capture")
+        picked = self._picked(samples)
         out = np.empty((B, picked.size))
         shape = self.rig_terms.shape
         mixed: list[int] = []
@@ -363,6 +352,17 @@ class EchoSimulator:
                 picked,
             )
         return out.reshape(B, self.n, self.n, self.rig.n_samples) if samples is None else out
+
+    def _picked(self, samples: NDArray[np.int64] | None) -> NDArray[np.int64]:
+        """The flat sample indices a batch returns: ``samples``, or every one for None."""
+        if samples is None:
+            return self._all_samples
+        # The bounds are checked by the kernel, as it reads (cheaper than min and max).
+        picked = np.ascontiguousarray(samples, dtype=np.int64)
+        if picked.ndim != 1:
+            size = self.n * self.n * self.rig.n_samples
+            raise ValueError(f"samples must be flat indices in [0, {size}) of a capture")
+        return picked
 
     def _backgrounds(self, terms: list[RigTerms]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """The crosstalk of each of ``terms`` in a pool kept between calls, and its rows.
