@@ -165,10 +165,7 @@ class ShardedVectorEnv(VectorEnv):
             {"seed": seeds[lo:hi], "options": {**rest, "reset_mask": mask[lo:hi]}}
             for lo, hi in itertools.pairwise(self._bounds)
         ]
-        results = self._run("reset", requests)
-        return _concat([r[0] for r in results], self._sizes), _concat(
-            [r[1] for r in results], self._sizes
-        )
+        return join_resets(self._run("reset", requests), self._sizes)
 
     def step(self, actions: NDArray[Any]) -> VectorStep:
         """Step every shard at once and concatenate the results in sub-env order."""
@@ -182,14 +179,7 @@ class ShardedVectorEnv(VectorEnv):
         except BaseException as error:
             self._broken = f"a step failed ({type(error).__name__}: {error})"
             raise
-        obs, reward, terminated, truncated, info = zip(*results, strict=True)
-        return (
-            _concat(list(obs), self._sizes),
-            np.concatenate(reward),
-            np.concatenate(terminated),
-            np.concatenate(truncated),
-            _concat(list(info), self._sizes),
-        )
+        return join_steps(results, self._sizes)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Close the local shard and stop the workers (each closes its own)."""
@@ -285,6 +275,25 @@ def _pack_final_obs(answer: VectorStep) -> VectorStep:
         return _Rows(rows, np.asarray(value)[rows])
 
     return (*answer[:4], {**info, "final_obs": pack(info["final_obs"])})
+
+
+def join_resets(
+    results: list[tuple[dict[str, Any], dict[str, Any]]], sizes: list[int]
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The shards' ``reset`` results, in sub-env order, as one vector env's."""
+    return _concat([r[0] for r in results], sizes), _concat([r[1] for r in results], sizes)
+
+
+def join_steps(results: list[Any], sizes: list[int]) -> VectorStep:
+    """The shards' ``step`` results, in sub-env order, as one vector env's."""
+    obs, reward, terminated, truncated, info = zip(*results, strict=True)
+    return (
+        _concat(list(obs), sizes),
+        np.concatenate(reward),
+        np.concatenate(terminated),
+        np.concatenate(truncated),
+        _concat(list(info), sizes),
+    )
 
 
 def _concat(parts: list[dict[str, Any]], sizes: list[int]) -> dict[str, Any]:

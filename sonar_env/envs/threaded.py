@@ -12,12 +12,11 @@ import itertools
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from sonar_env.envs.sharded import _concat
+from sonar_env.envs.sharded import join_resets, join_steps
 from sonar_env.envs.vector import VectorStep, reset_arguments
 
 
@@ -71,11 +70,7 @@ class ThreadedVectorEnv(VectorEnv):
             )
             for shard, (lo, hi) in zip(self._shards, itertools.pairwise(self._bounds), strict=True)
         ]
-        results = [job.result() for job in jobs]
-        return (
-            _concat([r[0] for r in results], self._sizes),
-            _concat([r[1] for r in results], self._sizes),
-        )
+        return join_resets([job.result() for job in jobs], self._sizes)
 
     def step(self, actions: NDArray[Any]) -> VectorStep:
         """Step every shard at once, each in its thread; results in sub-env order."""
@@ -84,15 +79,7 @@ class ThreadedVectorEnv(VectorEnv):
             self._pool.submit(shard.step, actions[lo:hi])
             for shard, (lo, hi) in zip(self._shards, itertools.pairwise(self._bounds), strict=True)
         ]
-        results = [job.result() for job in jobs]
-        obs, reward, terminated, truncated, info = zip(*results, strict=True)
-        return (
-            _concat(list(obs), self._sizes),
-            np.concatenate(reward),
-            np.concatenate(terminated),
-            np.concatenate(truncated),
-            _concat(list(info), self._sizes),
-        )
+        return join_steps([job.result() for job in jobs], self._sizes)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Close the shards and the threads."""
