@@ -34,7 +34,7 @@ from agents.rollouts import (
 )
 from agents.seeding import episode_seeds
 from sonar_env.blas import single_thread_blas
-from sonar_env.progress import progress_bar
+from sonar_env.progress import add_progress_argument, progress_bar
 
 TASK_NAMES = ("cluster", "multi", "room")
 DEFAULT_POLICIES = ("static", "random", "heuristic", "nbv", "openloop", "ppo")
@@ -459,11 +459,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     add_trust_argument(parser)
     add_odometry_argument(parser)
-    parser.add_argument(
-        "--no-progress",
-        action="store_true",
-        help="no progress bar (default: a bar when stderr is a terminal)",
-    )
+    add_progress_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:

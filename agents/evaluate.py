@@ -22,6 +22,7 @@ from agents.rollouts import (
 from agents.seeding import episode_seeds
 from sonar_env.deprecation import deprecated_aliases
 from sonar_env.envs import env_id
+from sonar_env.progress import add_progress_argument
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,11 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="v1: odometry noise per move, e.g. 0.01,2 (default: the split's randomisation)",
     )
     add_odometry_argument(parser)
-    parser.add_argument(
-        "--no-progress",
-        action="store_true",
-        help="no progress bar (default: a bar when stderr is a terminal)",
-    )
+    add_progress_argument(parser)
 
 
 def add_odometry_argument(parser: argparse.ArgumentParser) -> None:

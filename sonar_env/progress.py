@@ -7,11 +7,21 @@ not a TTY (or when the caller asks for no bar).
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections.abc import Iterable
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+
+
+def add_progress_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--no-progress``, the flag of every command that draws a bar."""
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (default: a bar when stderr is a terminal)",
+    )
 
 
 def progress_enabled(requested: bool = True) -> bool:

@@ -25,6 +25,7 @@ from typing import Any
 from recon import RoiGrid
 from sonar_env import geometry
 from sonar_env.geometry import Pose
+from sonar_env.progress import add_progress_argument
 from sonar_env.scene import PAPER_CYLINDER_RADIUS, Cylinder, Scene
 
 
@@ -140,11 +141,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=2.0,
         help="seconds to wait for a board reply (default: %(default)s)",
     )
-    parser.add_argument(
-        "--no-progress",
-        action="store_true",
-        help="no progress bar (default: a bar on a terminal)",
-    )
+    add_progress_argument(parser)
 
 
 def _placer(

@@ -39,6 +39,7 @@ import numpy as np
 from sonar_env.backends.base import AcquisitionBackend
 from sonar_env.envs import NEWEST, VERSIONS, env_id
 from sonar_env.geometry import Pose
+from sonar_env.progress import add_progress_argument
 from sonar_env.scene import Scene
 
 
@@ -157,9 +158,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also write the session as a ROS 2 bag at this new folder, on the board's clock "
         "(needs .[ros2]; default: none)",
     )
-    parser.add_argument(
-        "--no-progress", action="store_true", help="no progress bar (default: a bar on a terminal)"
-    )
+    add_progress_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:

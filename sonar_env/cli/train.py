@@ -7,6 +7,7 @@ from pathlib import Path
 
 from sonar_env.blas import single_thread_blas
 from sonar_env.envs import ENV_IDS, NEWEST
+from sonar_env.progress import add_progress_argument
 
 #: SonarMapping-v0's algorithms (``agents.v0.train.ALGORITHMS``).
 ALGORITHMS = ("ppo", "dqn")
@@ -80,11 +81,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue from the newest checkpoint in --out (default: off)",
     )
-    parser.add_argument(
-        "--no-progress",
-        action="store_true",
-        help="no progress bar (default: a bar when stderr is a terminal)",
-    )
+    add_progress_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
