@@ -172,7 +172,7 @@ def dagger(
 
     rng = np.random.default_rng(seed)
     seeds = episode_seeds(seed, cfg.iterations * cfg.episodes)
-    data_obs: list[dict[str, np.ndarray]] = []
+    data: dict[str, np.ndarray] = {}
     data_act: list[int] = []
     data_ret: list[float] = []
     history = []
@@ -184,13 +184,14 @@ def dagger(
         o, a, g, stats = rollout(
             model, env_id, version, env_kwargs, chunk, beta, rng, cfg.n_envs, float(model.gamma)
         )
-        data_obs += o
+        # Each round's states are stacked once and appended to the set of all rounds.
+        states = {k: np.stack([x[k] for x in o]) for k in o[0]}
+        data = {k: np.concatenate([data[k], v]) if data else v for k, v in states.items()}
         data_act += a
         data_ret += g
-        stacked = {k: np.stack([x[k] for x in data_obs]) for k in data_obs[0]}
         fits = behaviour_clone(
             model,
-            stacked,
+            data,
             np.asarray(data_act),
             np.asarray(data_ret, dtype=np.float32),
             cfg.epochs,
